@@ -1,0 +1,316 @@
+"""One typed schema for every setting, loaded from YAML with command-line overrides.
+
+Each section is a frozen dataclass; a field's ``metadata`` may carry ``range=(lo, hi)``
+(inclusive) and, via ``typing.Literal``, the allowed choices. :func:`load_config`
+turns a nested mapping into the schema and raises :class:`ConfigError` with the dotted
+key and what is allowed — the CLI prints that one line and exits non-zero.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+
+
+class ConfigError(ValueError):
+    """An invalid configuration: the message names the key and what is allowed."""
+
+
+def _rng(lo: float | None, hi: float | None, default: Any) -> Any:
+    return field(default=default, metadata={"range": (lo, hi)})
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """How one behaviour is executed and which simulator runs the sequential loop."""
+
+    backend: Literal["mujoco", "mjx"] = "mujoco"
+    settle_s: float = _rng(0.0, 10.0, 0.5)
+    gait_s: float = _rng(0.01, 60.0, 3.0)
+    ctrl_dt: float = _rng(1e-4, 0.1, 0.01)
+    sim_dt: float = _rng(1e-4, 0.1, 0.01)
+    solver_iterations: int = _rng(1, 100, 4)
+    ls_iterations: int = _rng(1, 100, 6)
+    torso_min_height: float = _rng(0.0, 1.0, 0.03)
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """The 36-parameter periodic controller (DESIGN.md section 1)."""
+
+    hip_amplitude: float = _rng(0.0, 1.5708, math.pi / 8)
+    pitch_amplitude: float = _rng(0.0, 1.5708, math.pi / 4)
+    samples_per_period: int = _rng(2, 10000, 100)
+    period_s: float = _rng(0.01, 100.0, 1.0)
+    kernel_half_width: int = _rng(0, 1000, 10)
+    kernel_sigma: float = _rng(1e-3, 1000.0, 10.0 / 3.0)
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """Omni-directional task: descriptor bounds are [-bound, bound] per axis."""
+
+    descriptor_bound: float = _rng(0.01, 100.0, 1.5)
+
+
+@dataclass(frozen=True)
+class ArenaConfig:
+    """Safe region (circle) or closed room with columns (paper sections 4.2-4.5)."""
+
+    kind: Literal["circle", "room"] = "circle"
+    radius: float = _rng(0.1, 100.0, 2.0)
+    room_size: float = _rng(0.5, 100.0, 4.0)
+    num_columns: int = _rng(0, 100, 0)
+    columns: tuple[tuple[float, float], ...] = ()
+    column_radius: float = _rng(0.01, 5.0, 0.15)
+    column_clearance: float = _rng(0.0, 10.0, 0.6)
+    beta: float = _rng(0.0, 10.0, 0.0)
+    reset_margin: float = _rng(0.0, 100.0, 0.5)
+    wall_height: float = _rng(0.01, 10.0, 0.3)
+
+
+@dataclass(frozen=True)
+class RepertoireConfig:
+    """Archive shape: a grid over the descriptor bounds or a CVT of seeded centroids."""
+
+    kind: Literal["grid", "cvt"] = "grid"
+    resolution: tuple[int, int] = (50, 50)
+    num_centroids: int = _rng(1, 1_000_000, 2500)
+    cvt_samples: int = _rng(1, 10_000_000, 50_000)
+    novelty_k: int = _rng(1, 1000, 10)
+
+
+@dataclass(frozen=True)
+class VariationConfig:
+    """Iso+LineDD: z = x + N(0, iso_sigma) + N(0, line_sigma) * (y - x), clipped to [0, 1]."""
+
+    iso_sigma: float = _rng(0.0, 10.0, 0.01)
+    line_sigma: float = _rng(0.0, 10.0, 0.2)
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Probabilistic ensemble dynamics model and its training (DESIGN.md section 3)."""
+
+    ensemble_size: int = _rng(2, 64, 4)
+    hidden_sizes: tuple[int, ...] = (500, 500)
+    model_step: int = _rng(1, 100, 1)
+    learning_rate: float = _rng(1e-7, 1.0, 1e-3)
+    weight_decay: float = _rng(0.0, 1.0, 1e-5)
+    batch_size: int = _rng(1, 100_000, 512)
+    holdout_fraction: float = _rng(0.0, 0.9, 0.1)
+    patience: int = _rng(1, 1000, 5)
+    min_improvement: float = _rng(0.0, 1.0, 0.01)
+    max_epochs: int = _rng(1, 100_000, 50)
+    steps_per_epoch: int = _rng(1, 100_000, 20)
+    replay_capacity: int = _rng(1, 100_000_000, 1_000_000)
+
+
+@dataclass(frozen=True)
+class ImaginationConfig:
+    """QD in imagination: generations until `num_added` solutions were added, or the cap."""
+
+    batch_size: int = _rng(1, 1_000_000, 200)
+    num_added: int = _rng(1, 1_000_000, 100)
+    max_generations: int = _rng(1, 100_000, 40)
+    candidate_capacity: int = _rng(1, 1_000_000, 512)
+
+
+@dataclass(frozen=True)
+class SelectionConfig:
+    """Behaviour selection policy: safety constraint, prioritisation weights, fallback."""
+
+    constraint: Literal[
+        "none", "minimal", "contextual", "gradient_minimal", "gradient_contextual", "soft"
+    ] = "gradient_contextual"
+    safety_weight: float = _rng(-100.0, 100.0, 0.0)
+    disagreement_weight: float = _rng(-100.0, 100.0, 0.0)
+    novelty_weight: float = _rng(-100.0, 100.0, 1.0)
+    fallback: Literal["safest", "recovery"] = "safest"
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """The sequential reset-free loop and its bookkeeping."""
+
+    algorithm: Literal["rf_qd", "da_qd", "naive_da_qd", "vanilla_qd"] = "rf_qd"
+    budget: int = _rng(1, 10_000_000, 10_000)
+    random_init: int = _rng(1, 1_000_000, 100)
+    retrain_every: int = _rng(1, 1_000_000, 500)
+    log_every: int = _rng(1, 1_000_000, 10)
+    checkpoint_every: int = _rng(1, 1_000_000, 500)
+    keep_checkpoints: int = _rng(1, 1000, 3)
+    run_dir: str = "runs/default"
+
+
+@dataclass(frozen=True)
+class Config:
+    """All settings of one run."""
+
+    seed: int = _rng(0, 2**31 - 1, 0)
+    world: WorldConfig = WorldConfig()
+    controller: ControllerConfig = ControllerConfig()
+    task: TaskConfig = TaskConfig()
+    arena: ArenaConfig = ArenaConfig()
+    repertoire: RepertoireConfig = RepertoireConfig()
+    variation: VariationConfig = VariationConfig()
+    model: ModelConfig = ModelConfig()
+    imagination: ImaginationConfig = ImaginationConfig()
+    selection: SelectionConfig = SelectionConfig()
+    loop: LoopConfig = LoopConfig()
+
+
+def _type_name(tp: Any) -> str:
+    return getattr(tp, "__name__", str(tp))
+
+
+def _coerce(value: Any, tp: Any, key: str) -> Any:
+    """Check ``value`` against the annotation ``tp`` and convert lists to tuples."""
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{key}: expected a mapping of {_type_name(tp)} settings, got {value!r}")
+        return _build(tp, value, key)
+    if origin is Literal:
+        allowed = typing.get_args(tp)
+        if value not in allowed:
+            raise ConfigError(f"{key}: {value!r} is not allowed; allowed values: {', '.join(map(str, allowed))}")
+        return value
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{key}: expected a list, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(v, args[0], f"{key}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(f"{key}: expected a list of {len(args)} values, got {len(value)}")
+        return tuple(_coerce(v, a, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
+    if origin in (typing.Union, types.UnionType):
+        raise ConfigError(f"{key}: union types are not supported by the schema")
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}: expected true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key}: expected an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key}: expected a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(f"{key}: expected a finite number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: expected a string, got {value!r}")
+        return value
+    raise ConfigError(f"{key}: unsupported type {tp!r}")
+
+
+def _build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    kwargs: dict[str, Any] = {}
+    for name, value in data.items():
+        key = f"{prefix}.{name}" if prefix else str(name)
+        if name not in fields:
+            raise ConfigError(f"{key}: unknown key; allowed keys here: {', '.join(fields)}")
+        converted = _coerce(value, hints[name], key)
+        lo, hi = fields[name].metadata.get("range", (None, None))
+        if lo is not None and converted < lo or hi is not None and converted > hi:
+            raise ConfigError(f"{key}: {converted!r} is out of range; allowed: [{lo}, {hi}]")
+        kwargs[name] = converted
+    config = cls(**kwargs)
+    validate = getattr(config, "_validate", None)
+    if validate is not None:
+        validate(prefix)
+    return config
+
+
+def _set_dotted(data: dict[str, Any], dotted: str, value: Any) -> None:
+    node = data
+    parts = dotted.split(".")
+    for part in parts[:-1]:
+        child = node.setdefault(part, {})
+        if not isinstance(child, dict):
+            raise ConfigError(f"{dotted}: {part} is not a section")
+        node = child
+    node[parts[-1]] = value
+
+
+def parse_overrides(overrides: list[str]) -> dict[str, Any]:
+    """``["a.b=1", "c=[1, 2]"]`` -> nested mapping; values are parsed as YAML."""
+    data: dict[str, Any] = {}
+    for item in overrides:
+        if "=" not in item:
+            raise ConfigError(f"override {item!r}: expected KEY=VALUE, e.g. loop.budget=200")
+        key, raw = item.split("=", 1)
+        try:
+            value = yaml.safe_load(raw)
+        except yaml.YAMLError as err:
+            raise ConfigError(f"{key}: cannot parse value {raw!r} ({err.__class__.__name__})") from None
+        _set_dotted(data, key.strip(), value)
+    return data
+
+
+def _merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in extra.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def read_yaml(path: str | Path) -> dict[str, Any]:
+    """Read a YAML mapping; an unreadable or malformed file raises :class:`ConfigError`."""
+    try:
+        text = Path(path).read_text()
+    except OSError as err:
+        raise ConfigError(f"config file {path}: cannot be read ({err.strerror})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        raise ConfigError(f"config file {path}: not valid YAML ({err})") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"config file {path}: the top level must be a mapping of sections")
+    return data
+
+
+def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> Config:
+    """Build a validated :class:`Config` from an optional YAML file plus ``KEY=VALUE`` overrides."""
+    data = read_yaml(path) if path is not None else {}
+    data = _merge(data, parse_overrides(overrides or []))
+    return config_from_dict(data)
+
+
+def config_from_dict(data: dict[str, Any]) -> Config:
+    """Validate a nested mapping into a :class:`Config`."""
+    return _build(Config, data)
+
+
+def config_to_dict(config: Any) -> dict[str, Any]:
+    """Plain nested mapping (lists for tuples) suitable for YAML/JSON."""
+
+    def plain(value: Any) -> Any:
+        if isinstance(value, tuple):
+            return [plain(v) for v in value]
+        return value
+
+    return {
+        f.name: config_to_dict(getattr(config, f.name))
+        if dataclasses.is_dataclass(getattr(config, f.name))
+        else plain(getattr(config, f.name))
+        for f in dataclasses.fields(config)
+    }
