@@ -35,7 +35,7 @@ class WorldConfig:
     settle_s: float = _rng(0.0, 10.0, 0.5)
     gait_s: float = _rng(0.01, 60.0, 3.0)
     ctrl_dt: float = _rng(1e-4, 0.1, 0.01)
-    sim_dt: float = _rng(1e-4, 0.1, 0.01)
+    sim_dt: float = _rng(1e-4, 0.1, 0.005)
     solver_iterations: int = _rng(1, 100, 4)
     ls_iterations: int = _rng(1, 100, 6)
     torso_min_height: float = _rng(0.0, 1.0, 0.03)

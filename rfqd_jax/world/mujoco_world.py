@@ -1,0 +1,102 @@
+"""Plain MuJoCo (C) backend: one robot stepping alone, far faster than MJX for that."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from rfqd_jax.config import ControllerConfig, WorldConfig
+from rfqd_jax.controller import target_trajectory
+from rfqd_jax.state import pose_from_qpos
+from rfqd_jax.types import Array, Params
+from rfqd_jax.world.base import BehaviourResult
+from rfqd_jax.world.outcome import summarise_jit
+from rfqd_jax.world.scene import Scene
+from rfqd_jax.world.timing import BehaviourTiming
+
+_STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+
+
+class MujocoWorld:
+    """A :class:`~rfqd_jax.world.base.World` on the MuJoCo C simulator.
+
+    A behaviour whose physics goes non-finite (or trips MuJoCo's instability warning) is
+    flagged ``nan`` and the simulator is rolled back to the state before it, so the
+    reset-free run can go on from a physical state.
+    """
+
+    def __init__(self, scene: Scene, world: WorldConfig, controller: ControllerConfig) -> None:
+        self._model = scene.model
+        self._data = mujoco.MjData(self._model)
+        self._obstacles = scene.obstacle_geoms
+        self._world = world
+        self._timing = BehaviourTiming.from_config(world)
+        self._targets = jax.jit(
+            lambda p: target_trajectory(p, self._timing.gait_steps, world.ctrl_dt, controller)
+        )
+        self.reset()
+
+    @property
+    def pose(self) -> Array:
+        """World pose (3,) of the torso."""
+        return pose_from_qpos(jnp.asarray(self._data.qpos, jnp.float32))
+
+    def reset(self) -> None:
+        """Back to the model's initial pose at the origin, at rest."""
+        mujoco.mj_resetData(self._model, self._data)
+        mujoco.mj_forward(self._model, self._data)
+
+    def get_state(self) -> dict[str, Any]:
+        """Full integration state (qpos, qvel, act, warm-start, time, ...) as one array."""
+        buf = np.empty(mujoco.mj_stateSize(self._model, _STATE_SPEC), np.float64)
+        mujoco.mj_getState(self._model, self._data, buf, _STATE_SPEC)
+        return {"mujoco_state": buf}
+
+    def set_state(self, saved: dict[str, Any]) -> None:
+        """Restore :meth:`get_state`; the next behaviour continues bit for bit."""
+        mujoco.mj_setState(self._model, self._data, np.asarray(saved["mujoco_state"], np.float64), _STATE_SPEC)
+        mujoco.mj_forward(self._model, self._data)
+
+    def _control_step(self, ctrl: np.ndarray) -> bool:
+        """Apply ``ctrl`` for one control period; True if an obstacle contact penetrated."""
+        m, d = self._model, self._data
+        d.ctrl[:] = ctrl
+        hit = False
+        for _ in range(self._timing.substeps):
+            mujoco.mj_step(m, d)
+            if self._obstacles.size and d.ncon:
+                geoms = d.contact.geom[: d.ncon]
+                touching = np.isin(geoms, self._obstacles).any(axis=1) & (d.contact.dist[: d.ncon] < 0)
+                hit = hit or bool(touching.any())
+        return hit
+
+    def execute(self, params: Params) -> BehaviourResult:
+        """Settle at the neutral stance, then run the gait of ``params`` (36,)."""
+        backup = self.get_state()
+        warnings_before = int(self._data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
+        actions = np.asarray(self._targets(jnp.asarray(params, jnp.float32)), np.float64)
+        hit = False
+        zero = np.zeros(self._model.nu)
+        for _ in range(self._timing.settle_steps):
+            hit |= self._control_step(zero)
+        qpos = [self._data.qpos.copy()]
+        qvel = [self._data.qvel.copy()]
+        for ctrl in actions:
+            hit |= self._control_step(ctrl)
+            qpos.append(self._data.qpos.copy())
+            qvel.append(self._data.qvel.copy())
+        unstable = int(self._data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number) > warnings_before
+        qpos_arr, qvel_arr = np.asarray(qpos, np.float32), np.asarray(qvel, np.float32)
+        if unstable:
+            qpos_arr[-1] = np.nan
+        result = summarise_jit(
+            jnp.asarray(qpos_arr), jnp.asarray(qvel_arr), jnp.asarray(actions, jnp.float32),
+            jnp.asarray(hit), torso_min_height=self._world.torso_min_height,
+        )
+        if bool(result.nan):
+            self.set_state(backup)
+        return result

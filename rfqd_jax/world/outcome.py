@@ -1,0 +1,53 @@
+"""Turn a simulated gait (qpos/qvel at the control rate) into a :class:`BehaviourResult`.
+
+Both simulator backends call the same jitted function, so descriptors, fitness and the
+model's training trajectory are computed identically whichever backend ran the physics.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from rfqd_jax import state, task
+from rfqd_jax.types import Array
+from rfqd_jax.world.base import BehaviourResult, Trajectory, non_finite
+
+
+def summarise(
+    qpos: Array, qvel: Array, actions: Array, collided: Array, torso_min_height: float
+) -> BehaviourResult:
+    """Outcome of one gait.
+
+    Args:
+        qpos: (T + 1, 25) MuJoCo positions at the gait start and after each control step.
+        qvel: (T + 1, 24) matching velocities.
+        actions: (T, 18) joint targets applied.
+        collided: () whether any obstacle contact penetrated during the behaviour.
+        torso_min_height: torso heights below this count as a fall.
+
+    Returns:
+        The behaviour's result; ``nan`` is set when any state is non-finite, ``fell`` when the
+        torso dropped below ``torso_min_height`` or its up-axis pointed downwards.
+    """
+    poses = state.pose_from_qpos(qpos)
+    start_pose, end_pose = poses[0], poses[-1]
+    local = state.relative_pose(start_pose, poses)
+    states = state.model_state(qpos, qvel)
+    nan = non_finite(qpos, qvel)
+    up_z = states[:, state.UP][:, 2]
+    fell = (jnp.min(qpos[:, 2]) < torso_min_height) | (jnp.min(up_z) < 0.0)
+    return BehaviourResult(
+        trajectory=Trajectory(states=states, poses=local, actions=actions),
+        start_pose=start_pose,
+        end_pose=end_pose,
+        local_end_pose=local[-1],
+        descriptor=task.descriptor(local[-1]),
+        fitness=task.fitness(local[-1]),
+        collided=jnp.asarray(collided, bool),
+        fell=fell & ~nan,
+        nan=nan,
+    )
+
+
+summarise_jit = jax.jit(summarise, static_argnames="torso_min_height")

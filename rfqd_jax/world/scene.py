@@ -1,0 +1,86 @@
+"""Build the simulated scene: the hexapod MJCF plus the arena's walls and columns.
+
+Walls and columns are real geoms with explicit contact pairs against the torso and the
+feet, so a collision is a real contact. The same compiled ``mujoco.MjModel`` feeds both
+backends (MuJoCo C and MJX).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from importlib import resources
+
+import mujoco
+import numpy as np
+
+from rfqd_jax.config import ArenaConfig, WorldConfig
+
+ROBOT_CONTACT_GEOMS = ("torso",) + tuple(f"foot_{i}" for i in range(6))
+
+
+def hexapod_xml_path() -> str:
+    """Path of the packaged MJCF robot."""
+    return str(resources.files("rfqd_jax") / "assets" / "hexapod.xml")
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A compiled scene and the ids the worlds need.
+
+    Attributes:
+        model: the compiled MuJoCo model (timestep and solver from the world config).
+        obstacle_geoms: (K,) geom ids of walls and columns (empty in the circle arena).
+        torso_body: body id of the torso.
+    """
+
+    model: mujoco.MjModel
+    obstacle_geoms: np.ndarray
+    torso_body: int
+
+
+def _add_obstacle_pairs(spec: mujoco.MjSpec, name: str) -> None:
+    for robot_geom in ROBOT_CONTACT_GEOMS:
+        spec.add_pair(name=f"{name}_{robot_geom}", geomname1=name, geomname2=robot_geom)
+
+
+def build_scene(world: WorldConfig, arena: ArenaConfig, columns: np.ndarray | None = None) -> Scene:
+    """Compile the hexapod plus arena obstacles.
+
+    Args:
+        world: timestep and solver iterations.
+        arena: arena kind and sizes; the room gets four walls at +-room_size/2.
+        columns: (N, 2) column centres in the world frame (room only).
+    """
+    spec = mujoco.MjSpec.from_file(hexapod_xml_path())
+    spec.option.timestep = world.sim_dt
+    spec.option.iterations = world.solver_iterations
+    spec.option.ls_iterations = world.ls_iterations
+    names: list[str] = []
+    if arena.kind == "room":
+        half = arena.room_size / 2.0
+        height = arena.wall_height
+        walls = {
+            "wall_px": ((half, 0.0, 0.0), (-1.0, 0.0, 0.0)),
+            "wall_nx": ((-half, 0.0, 0.0), (1.0, 0.0, 0.0)),
+            "wall_py": ((0.0, half, 0.0), (0.0, -1.0, 0.0)),
+            "wall_ny": ((0.0, -half, 0.0), (0.0, 1.0, 0.0)),
+        }
+        for name, (pos, normal) in walls.items():
+            geom = spec.worldbody.add_geom(
+                name=name, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[half, height, 0.05], pos=pos,
+                contype=0, conaffinity=0, rgba=[0.7, 0.3, 0.3, 0.3],
+            )
+            geom.alt.zaxis = normal
+            names.append(name)
+        for i, (cx, cy) in enumerate(np.zeros((0, 2)) if columns is None else np.asarray(columns)):
+            name = f"column_{i}"
+            spec.worldbody.add_geom(
+                name=name, type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[arena.column_radius, height / 2, 0],
+                pos=[float(cx), float(cy), height / 2], contype=0, conaffinity=0, rgba=[0.8, 0.2, 0.2, 1],
+            )
+            names.append(name)
+    for name in names:
+        _add_obstacle_pairs(spec, name)
+    model = spec.compile()
+    ids = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in names], dtype=np.int32)
+    return Scene(model=model, obstacle_geoms=ids, torso_body=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "torso"))
