@@ -4,7 +4,8 @@ For leg ``i``, ``params[6i:6i+3]`` are (amplitude, phase, duty) of the hip-yaw s
 ``params[6i+3:6i+6]`` those of one signal shared by the two pitch joints. A signal is a
 square wave over one period (``+amp`` for ``floor(N * duty)`` of ``N`` samples, ``-amp``
 for the rest), smoothed by a circular Gaussian kernel and rotated left by
-``floor(N * phase)`` samples. Joint targets, in actuator order
+``floor(N * phase)`` samples; a signal with a non-finite parameter is NaN throughout, so
+the world can detect and discard it. Joint targets, in actuator order
 ``[hip_0, femur_0, tibia_0, hip_1, ...]``: hip = ``-hip_amplitude * s``,
 femur = tibia = ``pitch_amplitude * s``.
 """
@@ -42,7 +43,9 @@ def signals(params: Params, config: ControllerConfig = ControllerConfig()) -> Ar
     smooth = sum(w * jnp.roll(square, -d, axis=-1) for d, w in zip(range(-half, half + 1), kernel))
     shift = jnp.floor(n * phase).astype(jnp.int32) % n
     gather = (idx + shift[..., None]) % n
-    return jnp.take_along_axis(smooth, gather, axis=-1)
+    rotated = jnp.take_along_axis(smooth, gather, axis=-1)
+    finite = jnp.all(jnp.isfinite(triples), axis=-1, keepdims=True)
+    return jnp.where(finite, rotated, jnp.nan)
 
 
 def _targets_from_signals(sig: Array, sample: Array, config: ControllerConfig) -> Array:

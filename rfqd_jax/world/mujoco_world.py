@@ -19,12 +19,22 @@ from rfqd_jax.world.scene import Scene
 from rfqd_jax.world.timing import BehaviourTiming
 
 _STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+# MuJoCo's own instability alarms: it silently resets (qacc) or zeroes (ctrl) bad values.
+_BAD_WARNINGS = tuple(
+    int(w)
+    for w in (
+        mujoco.mjtWarning.mjWARN_BADQACC,
+        mujoco.mjtWarning.mjWARN_BADQVEL,
+        mujoco.mjtWarning.mjWARN_BADQPOS,
+        mujoco.mjtWarning.mjWARN_BADCTRL,
+    )
+)
 
 
 class MujocoWorld:
     """A :class:`~rfqd_jax.world.base.World` on the MuJoCo C simulator.
 
-    A behaviour whose physics goes non-finite (or trips MuJoCo's instability warning) is
+    A behaviour whose physics goes non-finite (or trips one of MuJoCo's instability warnings) is
     flagged ``nan`` and the simulator is rolled back to the state before it, so the
     reset-free run can go on from a physical state.
     """
@@ -61,6 +71,9 @@ class MujocoWorld:
         mujoco.mj_setState(self._model, self._data, np.asarray(saved["mujoco_state"], np.float64), _STATE_SPEC)
         mujoco.mj_forward(self._model, self._data)
 
+    def _bad_warnings(self) -> int:
+        return sum(int(self._data.warning[w].number) for w in _BAD_WARNINGS)
+
     def _control_step(self, ctrl: np.ndarray) -> bool:
         """Apply ``ctrl`` for one control period; True if an obstacle contact penetrated."""
         m, d = self._model, self._data
@@ -77,7 +90,7 @@ class MujocoWorld:
     def execute(self, params: Params) -> BehaviourResult:
         """Settle at the neutral stance, then run the gait of ``params`` (36,)."""
         backup = self.get_state()
-        warnings_before = int(self._data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
+        warnings_before = self._bad_warnings()
         actions = np.asarray(self._targets(jnp.asarray(params, jnp.float32)), np.float64)
         hit = False
         zero = np.zeros(self._model.nu)
@@ -89,7 +102,7 @@ class MujocoWorld:
             hit |= self._control_step(ctrl)
             qpos.append(self._data.qpos.copy())
             qvel.append(self._data.qvel.copy())
-        unstable = int(self._data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number) > warnings_before
+        unstable = self._bad_warnings() > warnings_before
         qpos_arr, qvel_arr = np.asarray(qpos, np.float32), np.asarray(qvel, np.float32)
         if unstable:
             qpos_arr[-1] = np.nan

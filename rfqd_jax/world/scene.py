@@ -66,11 +66,12 @@ def build_scene(world: WorldConfig, arena: ArenaConfig, columns: np.ndarray | No
             "wall_ny": ((0.0, -half, 0.0), (0.0, 1.0, 0.0)),
         }
         for name, (pos, normal) in walls.items():
-            geom = spec.worldbody.add_geom(
-                name=name, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[half, height, 0.05], pos=pos,
+            quat = np.zeros(4)
+            mujoco.mju_quatZ2Vec(quat, np.asarray(normal, np.float64))  # plane normal = local z
+            spec.worldbody.add_geom(
+                name=name, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[half, height, 0.05], pos=pos, quat=quat,
                 contype=0, conaffinity=0, rgba=[0.7, 0.3, 0.3, 0.3],
             )
-            geom.alt.zaxis = normal
             names.append(name)
         for i, (cx, cy) in enumerate(np.zeros((0, 2)) if columns is None else np.asarray(columns)):
             name = f"column_{i}"

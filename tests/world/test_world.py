@@ -1,0 +1,121 @@
+"""The World interface on both backends: outputs, state save/restore, NaN and collision flags."""
+
+import jax
+import mujoco
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rfqd_jax.config import ArenaConfig, ControllerConfig, WorldConfig
+from rfqd_jax.world.mjx_world import MjxBatchWorld
+from rfqd_jax.world.mujoco_world import MujocoWorld
+from rfqd_jax.world.scene import build_scene
+from tests.helpers import still_params, tripod_params
+
+# Measured on this CPU (2026-12-13): C vs MJX descriptors differ by ~1 mm (max 1.1 mm over 8 gaits).
+BACKEND_TOLERANCE_M = 0.01
+
+
+def _c_world(world: WorldConfig = WorldConfig(), arena: ArenaConfig = ArenaConfig(), columns=None) -> MujocoWorld:
+    return MujocoWorld(build_scene(world, arena, columns), world, ControllerConfig())
+
+
+def _random_params(n: int, seed: int = 0) -> np.ndarray:
+    params = np.random.default_rng(seed).uniform(size=(n, 36)).astype(np.float32)
+    params[0] = tripod_params()
+    return params
+
+
+def test_result_shapes_and_start_frame():
+    world = _c_world()
+    result = world.execute(jnp.asarray(tripod_params()))
+    traj = result.trajectory
+    assert traj.states.shape == (301, 46) and traj.poses.shape == (301, 3) and traj.actions.shape == (300, 18)
+    np.testing.assert_allclose(np.asarray(traj.poses[0]), 0.0, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(traj.poses[-1]), np.asarray(result.local_end_pose), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(world.pose), np.asarray(result.end_pose), atol=1e-5)
+    # a second behaviour starts where the first ended, not at the origin
+    second = world.execute(jnp.asarray(tripod_params()))
+    assert np.linalg.norm(np.asarray(second.start_pose[:2] - result.end_pose[:2])) < 0.05
+    assert np.linalg.norm(np.asarray(second.start_pose[:2])) > 0.3
+
+
+def test_state_restore_continues_bit_for_bit():
+    world = _c_world()
+    world.execute(jnp.asarray(tripod_params()))
+    saved = world.get_state()
+    first = world.execute(jnp.asarray(_random_params(2)[1]))
+    world.execute(jnp.asarray(tripod_params()))
+    world.set_state(saved)
+    again = world.execute(jnp.asarray(_random_params(2)[1]))
+    np.testing.assert_array_equal(np.asarray(first.trajectory.states), np.asarray(again.trajectory.states))
+
+
+def test_unstable_physics_is_flagged_and_rolled_back():
+    world = _c_world(WorldConfig(solver_iterations=1, ls_iterations=2))  # measured unstable for most gaits
+    flagged = 0
+    for params in _random_params(6, seed=3)[1:]:
+        before = np.asarray(world.pose)
+        result = world.execute(jnp.asarray(params))
+        if bool(result.nan):
+            flagged += 1
+            assert not bool(result.valid)
+            np.testing.assert_allclose(np.asarray(world.pose), before, atol=1e-6)
+    assert flagged >= 1
+
+
+def test_nan_params_are_flagged_on_the_c_backend():
+    world = _c_world()
+    before = np.asarray(world.pose)
+    params = tripod_params()
+    params[4] = np.nan
+    result = world.execute(jnp.asarray(params))
+    assert bool(result.nan) and not bool(result.valid)
+    np.testing.assert_allclose(np.asarray(world.pose), before, atol=1e-6)
+
+
+def test_column_in_the_way_is_a_collision_on_the_c_backend():
+    arena = ArenaConfig(kind="room")
+    world = _c_world(arena=arena, columns=np.array([[0.45, 0.0]]))
+    assert bool(world.execute(jnp.asarray(tripod_params())).collided)
+    world = _c_world(arena=arena, columns=np.array([[-1.0, 1.0]]))
+    result = world.execute(jnp.asarray(tripod_params()))
+    assert not bool(result.collided) and bool(result.valid)
+
+
+@pytest.mark.slow
+def test_mjx_batch_matches_c_and_flags_nan_and_collisions():
+    """One MJX compile covers: backend agreement, NaN rollback, and real obstacle contacts."""
+    arena = ArenaConfig(kind="room")
+    columns = np.array([[0.45, 0.0]])
+    world_cfg = WorldConfig()
+    scene = build_scene(world_cfg, arena, columns)
+    batch = MjxBatchWorld(scene, world_cfg, ControllerConfig())
+    params = _random_params(8)
+    params[1] = still_params()
+    params[2, 7] = np.nan
+    data, result = batch.execute_batch(batch.reset_batch(8), jnp.asarray(params))
+    jax.block_until_ready(result)
+    assert bool(result.collided[0]) and not bool(result.collided[1])  # tripod walks into the column
+    assert bool(result.nan[2]) and not bool(result.valid[2])
+    np.testing.assert_allclose(np.asarray(data.qpos[2]), np.asarray(batch.reset_batch(1).qpos[0]), atol=1e-6)
+    c_world = MujocoWorld(scene, world_cfg, ControllerConfig())
+    for i in range(8):
+        if i == 2:
+            continue
+        c_world.reset()
+        c = c_world.execute(jnp.asarray(params[i]))
+        assert bool(c.collided) == bool(result.collided[i])
+        np.testing.assert_allclose(np.asarray(c.descriptor), np.asarray(result.descriptor[i]), atol=BACKEND_TOLERANCE_M)
+
+
+def test_room_walls_face_inwards():
+    scene = build_scene(WorldConfig(), ArenaConfig(kind="room", room_size=4.0))
+    m = scene.model
+    import mujoco
+
+    for gid in scene.obstacle_geoms:
+        normal = np.zeros(9)
+        mujoco.mju_quat2Mat(normal, m.geom_quat[gid])
+        z_axis = normal.reshape(3, 3)[:, 2]
+        np.testing.assert_allclose(z_axis, -m.geom_pos[gid] / np.linalg.norm(m.geom_pos[gid]), atol=1e-9)
