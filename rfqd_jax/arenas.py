@@ -203,7 +203,11 @@ def build_arena(
     Columns are ``config.columns`` when given (then ``num_columns`` must be 0 or their
     count), else ``config.num_columns`` seeded random ones (deterministic for ``seed``).
     ``max_distance`` is exact without columns (the centre: ``radius`` or
-    ``room_size / 2``), else the grid maximum of :func:`_grid_max_distance`.
+    ``room_size / 2``); with columns it is the maximum over a ``grid_points`` squared
+    grid spanning the arena's bounding square: spacing ``2 * half_extent /
+    (grid_points - 1)`` (4 mm for the 4 m room by default), at most spacing / sqrt(2)
+    below the true maximum because the signed distance is 1-Lipschitz (so epsilon may
+    exceed 1 by that much over ``max_distance - beta`` near the safest point).
 
     Args:
         config: arena settings.

@@ -112,10 +112,8 @@ def test_mjx_batch_matches_c_and_flags_nan_and_collisions():
 def test_room_walls_face_inwards():
     scene = build_scene(WorldConfig(), ArenaConfig(kind="room", room_size=4.0))
     m = scene.model
-    import mujoco
-
     for gid in scene.obstacle_geoms:
-        normal = np.zeros(9)
-        mujoco.mju_quat2Mat(normal, m.geom_quat[gid])
-        z_axis = normal.reshape(3, 3)[:, 2]
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, m.geom_quat[gid])
+        z_axis = rot.reshape(3, 3)[:, 2]
         np.testing.assert_allclose(z_axis, -m.geom_pos[gid] / np.linalg.norm(m.geom_pos[gid]), atol=1e-9)
