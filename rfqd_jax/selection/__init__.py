@@ -1,0 +1,21 @@
+"""Behaviour selection (paper section 3): safety constraints, prioritisation, the jitted policy, recovery."""
+
+from rfqd_jax.selection.constraints import CONSTRAINTS, get_constraint
+from rfqd_jax.selection.policy import CandidateView, Selection, SelectionParams, remove, select
+from rfqd_jax.selection.priorities import PriorityWeights, min_max, score
+from rfqd_jax.selection.recovery import Recovery, recover
+
+__all__ = [
+    "CONSTRAINTS",
+    "CandidateView",
+    "PriorityWeights",
+    "Recovery",
+    "Selection",
+    "SelectionParams",
+    "get_constraint",
+    "min_max",
+    "recover",
+    "remove",
+    "score",
+    "select",
+]

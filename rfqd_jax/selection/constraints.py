@@ -1,0 +1,105 @@
+"""The paper's safety constraints: which candidates may be executed from the current state.
+
+Every constraint has one signature, ``(s, s_next, eps_s, eps_next, grad_s) -> (C,) bool``:
+
+* ``s`` (2,): current world position, ``s_next`` (C, 2): predicted world end positions;
+* ``eps_s`` (): epsilon at ``s``, ``eps_next`` (C,): epsilon at each ``s_next``;
+* ``grad_s`` (2,): gradient of epsilon at ``s``.
+
+They are meant for a robot inside the safe region (``0 < eps_s``); outside it the caller
+runs the recovery policy instead. :func:`get_constraint` resolves a
+``SelectionConfig.constraint`` name to one of them in Python, outside ``jit``.
+
+The gradient constraints compare the direction of motion with the direction of the
+gradient through the cosine of their angle, with two degenerate cases:
+
+* a candidate predicted not to move (``s_next == s``) has cosine 0: gradient-minimal
+  accepts it, gradient-contextual only where ``eps_s * (1 - eps_s) <= 0``;
+* where the gradient is exactly zero (the circle's centre, the empty room's centre:
+  every direction is equally safe to first order) both gradient constraints accept
+  every candidate.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import jax.numpy as jnp
+
+from rfqd_jax.types import Array
+
+Constraint = Callable[[Array, Array, Array, Array, Array], Array]
+
+
+def _unit(v: Array) -> Array:
+    """Unit vectors along the last axis; zero vectors stay zero."""
+    norm = jnp.linalg.norm(v, axis=-1, keepdims=True)
+    return jnp.where(norm > 0, v / jnp.where(norm > 0, norm, 1.0), 0.0)
+
+
+def gradient_cosine(s: Array, s_next: Array, grad_s: Array) -> Array:
+    """Cosine (C,) between each predicted motion ``s_next - s`` (C, 2) and ``grad_s`` (2,) (paper eq. 4)."""
+    return _unit(s_next - s) @ _unit(grad_s)
+
+
+def _context(eps_s: Array) -> Array:
+    """The contextual threshold ``eps(s) * (1 - eps(s))``: 0 at the border and at the safest point."""
+    return eps_s * (1.0 - eps_s)
+
+
+def none(s: Array, s_next: Array, eps_s: Array, eps_next: Array, grad_s: Array) -> Array:
+    """No constraint: every candidate passes."""
+    return jnp.ones(eps_next.shape, bool)
+
+
+def minimal(s: Array, s_next: Array, eps_s: Array, eps_next: Array, grad_s: Array) -> Array:
+    """Minimal constraint: the predicted end state keeps ``eps(s') > 0``."""
+    return eps_next > 0
+
+
+def contextual(s: Array, s_next: Array, eps_s: Array, eps_next: Array, grad_s: Array) -> Array:
+    """Contextual constraint (paper eq. 3): ``eps(s') > eps(s) * (1 - eps(s))``."""
+    return eps_next > _context(eps_s)
+
+
+def _gradient_constraint(threshold: Array, s: Array, s_next: Array, grad_s: Array) -> Array:
+    """Cosine to the gradient >= ``threshold`` (), or everything where the gradient is zero."""
+    flat = jnp.all(grad_s == 0)
+    return flat | (gradient_cosine(s, s_next, grad_s) >= threshold)
+
+
+def gradient_minimal(s: Array, s_next: Array, eps_s: Array, eps_next: Array, grad_s: Array) -> Array:
+    """Gradient-minimal constraint (paper eq. 4): motion within 90 degrees of ``grad eps(s)``."""
+    return _gradient_constraint(jnp.zeros(()), s, s_next, grad_s)
+
+
+def gradient_contextual(s: Array, s_next: Array, eps_s: Array, eps_next: Array, grad_s: Array) -> Array:
+    """Gradient-contextual constraint (paper eq. 5): cosine to ``grad eps(s)`` >= ``eps(s) * (1 - eps(s))``."""
+    return _gradient_constraint(_context(eps_s), s, s_next, grad_s)
+
+
+def soft(s: Array, s_next: Array, eps_s: Array, eps_next: Array, grad_s: Array) -> Array:
+    """Soft constraint: no hard filter; safety enters the prioritisation score instead."""
+    return jnp.ones(eps_next.shape, bool)
+
+
+CONSTRAINTS: dict[str, Constraint] = {
+    "none": none,
+    "minimal": minimal,
+    "contextual": contextual,
+    "gradient_minimal": gradient_minimal,
+    "gradient_contextual": gradient_contextual,
+    "soft": soft,
+}
+
+
+def get_constraint(name: str) -> Constraint:
+    """The constraint called ``name`` (a ``SelectionConfig.constraint`` value).
+
+    Raises:
+        ValueError: an unknown name; the message lists the allowed ones.
+    """
+    try:
+        return CONSTRAINTS[name]
+    except KeyError:
+        raise ValueError(f"selection.constraint: {name!r} is not allowed; allowed: {', '.join(CONSTRAINTS)}") from None
