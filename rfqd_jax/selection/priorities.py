@@ -1,4 +1,4 @@
-"""Prioritisation of the candidates that passed the safety constraint (paper section 3.4).
+"""Prioritisation of the candidates that passed the safety constraint (paper, "Prioritization Metrics").
 
 The score of a candidate is a weighted sum of three terms,
 

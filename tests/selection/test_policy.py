@@ -169,7 +169,9 @@ def _reference_select(pose, local, novelty, disagreement, mask, constraint, weig
     return int(np.argmax(np.where(passed, total, -np.inf))), False
 
 
-@pytest.mark.parametrize("constraint", ["none", "soft", "minimal", "contextual", "gradient_minimal", "gradient_contextual"])
+@pytest.mark.parametrize(
+    "constraint", ["none", "soft", "minimal", "contextual", "gradient_minimal", "gradient_contextual"]
+)
 def test_select_matches_a_numpy_reference_on_random_buffers(constraint):
     rng = np.random.default_rng(7)
     fallbacks = 0
@@ -182,10 +184,14 @@ def test_select_matches_a_numpy_reference_on_random_buffers(constraint):
         mask = rng.uniform(size=32) < 0.7
         weights = tuple(rng.choice([-1.0, 0.0, 0.5, 1.0], size=3))
         beta = float(rng.choice([0.0, 0.2]))
-        params = _params(constraint, beta, safety_weight=weights[0], disagreement_weight=weights[1], novelty_weight=weights[2])
+        params = _params(
+            constraint, beta, safety_weight=weights[0], disagreement_weight=weights[1], novelty_weight=weights[2]
+        )
         sel = select(jnp.asarray(pose), _view(local, novelty, disagreement, mask), CIRCLE, params)
         effective = (float(params.weights.safety), weights[1], weights[2])
-        expected = _reference_select(pose.astype(np.float64), local, novelty, disagreement, mask, constraint, effective, beta)
+        expected = _reference_select(
+            pose.astype(np.float64), local, novelty, disagreement, mask, constraint, effective, beta
+        )
         assert (int(sel.index), bool(sel.fallback)) == expected
         fallbacks += expected[1]
     assert fallbacks < 20
