@@ -1,0 +1,63 @@
+"""Quality-Diversity core: repertoire, Iso+LineDD variation, metrics and MAP-Elites."""
+
+from rfqd_jax.qd.map_elites import (
+    GenerationLog,
+    MapElitesState,
+    ScoringFn,
+    ask,
+    fused_step,
+    init,
+    run,
+    step,
+    tell,
+)
+from rfqd_jax.qd.metrics import ArchiveStats, archive_stats
+from rfqd_jax.qd.repertoire import (
+    AddStatus,
+    Extras,
+    Repertoire,
+    add,
+    cell_index,
+    cvt_repertoire,
+    grid_centroids,
+    grid_repertoire,
+    is_filled,
+    kmeans_centroids,
+    nearest_centroid,
+    novelty,
+    num_filled,
+    repertoire_from_config,
+    sample_parents,
+)
+from rfqd_jax.qd.variation import emit, iso_line_dd
+
+__all__ = [
+    "AddStatus",
+    "ArchiveStats",
+    "Extras",
+    "GenerationLog",
+    "MapElitesState",
+    "Repertoire",
+    "ScoringFn",
+    "add",
+    "archive_stats",
+    "ask",
+    "cell_index",
+    "cvt_repertoire",
+    "emit",
+    "fused_step",
+    "grid_centroids",
+    "grid_repertoire",
+    "init",
+    "is_filled",
+    "iso_line_dd",
+    "kmeans_centroids",
+    "nearest_centroid",
+    "novelty",
+    "num_filled",
+    "repertoire_from_config",
+    "run",
+    "sample_parents",
+    "step",
+    "tell",
+]

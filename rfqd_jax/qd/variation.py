@@ -1,0 +1,51 @@
+"""Iso+LineDD variation (Vassiliades & Mouret 2018) with parents drawn from the archive."""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+
+from rfqd_jax.config import VariationConfig
+from rfqd_jax.qd.repertoire import Repertoire, sample_parents
+from rfqd_jax.types import Array, PRNGKey
+
+
+def iso_line_dd(key: PRNGKey, x: Array, y: Array, iso_sigma: float | Array, line_sigma: float | Array) -> Array:
+    """z = x + N(0, iso_sigma^2 I) + N(0, line_sigma^2) (y - x), clipped to [0, 1].
+
+    The isotropic noise is drawn per gene, the line noise once per offspring.
+
+    Args:
+        key: PRNG key.
+        x: (B, G) first parents.
+        y: (B, G) second parents.
+        iso_sigma: standard deviation of the per-gene noise.
+        line_sigma: standard deviation of the step along y - x.
+
+    Returns:
+        (B, G) offspring in [0, 1].
+    """
+    iso_key, line_key = jax.random.split(key)
+    iso = jax.random.normal(iso_key, x.shape, x.dtype) * iso_sigma
+    line = jax.random.normal(line_key, (x.shape[0], 1), x.dtype) * line_sigma
+    return jnp.clip(x + iso + line * (y - x), 0.0, 1.0)
+
+
+@functools.partial(jax.jit, static_argnames=("batch_size", "config"))
+def emit(key: PRNGKey, repertoire: Repertoire, batch_size: int, config: VariationConfig) -> Array:
+    """A batch of Iso+LineDD offspring of parents drawn uniformly from the filled cells.
+
+    Args:
+        key: PRNG key.
+        repertoire: the archive (an empty one gives NaN offspring, see :func:`sample_parents`).
+        batch_size: B.
+        config: iso_sigma and line_sigma.
+
+    Returns:
+        (B, G) offspring.
+    """
+    parents_key, noise_key = jax.random.split(key)
+    parents = sample_parents(repertoire, parents_key, 2 * batch_size)
+    return iso_line_dd(noise_key, parents[:batch_size], parents[batch_size:], config.iso_sigma, config.line_sigma)
