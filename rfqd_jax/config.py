@@ -70,7 +70,7 @@ class ArenaConfig:
     num_columns: int = _rng(0, 100, 0)
     columns: tuple[tuple[float, float], ...] = ()
     column_radius: float = _rng(0.01, 5.0, 0.15)
-    column_clearance: float = _rng(0.0, 10.0, 0.6)
+    column_clearance: float = _rng(0.0, 10.0, 0.4)
     beta: float = _rng(0.0, 10.0, 0.0)
     reset_margin: float = _rng(0.0, 100.0, 0.5)
     wall_height: float = _rng(0.01, 10.0, 0.3)

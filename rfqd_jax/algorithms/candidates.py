@@ -1,0 +1,100 @@
+"""The candidate buffer C = imagined repertoire minus real repertoire (paper Algorithm 1).
+
+A fixed-capacity masked pytree, so selecting from it, removing from it and re-scoring it
+never change shapes (no recompilation inside the loop).
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+
+from rfqd_jax.model.imagination import Prediction
+from rfqd_jax.qd.repertoire import Repertoire, is_filled
+from rfqd_jax.types import Array
+
+
+@flax.struct.dataclass
+class CandidateBuffer:
+    """K slots of imagined behaviours waiting to be executed.
+
+    Attributes:
+        params: (K, 36) genotypes.
+        descriptor: (K, 2) predicted descriptor.
+        fitness: (K,) predicted fitness.
+        disagreement: (K,) predicted model disagreement (paper eq. 1).
+        local_end_pose: (K, 3) predicted end pose in the behaviour's start frame.
+        mask: (K,) slot holds a candidate not yet executed.
+    """
+
+    params: Array
+    descriptor: Array
+    fitness: Array
+    disagreement: Array
+    local_end_pose: Array
+    mask: Array
+
+    @property
+    def capacity(self) -> int:
+        """Number of slots K."""
+        return self.mask.shape[0]
+
+
+def empty_candidates(capacity: int, genotype_dim: int = 36) -> CandidateBuffer:
+    """A buffer of ``capacity`` empty slots."""
+    return CandidateBuffer(
+        params=jnp.zeros((capacity, genotype_dim), jnp.float32),
+        descriptor=jnp.zeros((capacity, 2), jnp.float32),
+        fitness=jnp.zeros((capacity,), jnp.float32),
+        disagreement=jnp.zeros((capacity,), jnp.float32),
+        local_end_pose=jnp.zeros((capacity, 3), jnp.float32),
+        mask=jnp.zeros((capacity,), bool),
+    )
+
+
+@partial(jax.jit, static_argnames="capacity")
+def candidates_from_imagination(imagined: Repertoire, real: Repertoire, capacity: int) -> CandidateBuffer:
+    """Elites of ``imagined`` that the real repertoire does not hold, up to ``capacity``.
+
+    The imagined repertoire starts as a copy of the real one, so a cell whose genotype
+    differs (or that is empty in the real one) holds an imagined solution. When there are
+    more than ``capacity``, the ones of highest predicted fitness are kept.
+
+    Args:
+        imagined: repertoire after QD in imagination; extras ``disagreement`` (C,) and
+            ``local_end_pose`` (C, 3).
+        real: the real repertoire it was copied from.
+        capacity: K.
+    """
+    changed = jnp.any(imagined.genotypes != real.genotypes, axis=-1) | ~is_filled(real)
+    new = is_filled(imagined) & changed
+    order = jnp.argsort(jnp.where(new, -imagined.fitnesses, jnp.inf))[:capacity]
+    return CandidateBuffer(
+        params=imagined.genotypes[order],
+        descriptor=imagined.descriptors[order],
+        fitness=imagined.fitnesses[order],
+        disagreement=imagined.extras["disagreement"][order],
+        local_end_pose=imagined.extras["local_end_pose"][order],
+        mask=new[order],
+    )
+
+
+@jax.jit
+def rescored(candidates: CandidateBuffer, prediction: Prediction) -> CandidateBuffer:
+    """Candidates with the predictions of a retrained model; invalid predictions drop out."""
+    return candidates.replace(
+        descriptor=prediction.descriptor,
+        fitness=prediction.fitness,
+        disagreement=prediction.disagreement,
+        local_end_pose=prediction.final_pose,
+        mask=candidates.mask & prediction.valid,
+    )
+
+
+@jax.jit
+def take(candidates: CandidateBuffer, index: Array) -> tuple[CandidateBuffer, Array, Array]:
+    """Remove slot ``index`` (); returns the buffer, its genotype (36,) and disagreement ()."""
+    return candidates.replace(mask=candidates.mask.at[index].set(False)), candidates.params[index], candidates.disagreement[index]

@@ -1,0 +1,47 @@
+"""Per-run counters, logged after every real evaluation and saved in checkpoints."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+
+@dataclass
+class Counters:
+    """Running totals of one run (the paper's safety metrics and the loop's bookkeeping).
+
+    Attributes:
+        evaluations: behaviours executed in the world (recovery ones included).
+        resets: emulated manual resets.
+        steps_outside: evaluations that ended outside the safe region.
+        recovery_steps: evaluations chosen by the recovery policy.
+        collisions: evaluations that touched a wall or a column.
+        fallbacks: selections where no candidate passed the safety constraint.
+        discarded_nan: evaluations discarded because the simulator went non-finite.
+        invalid: evaluations not eligible for the archive (collision, fall or NaN).
+        added_new: additions to an empty cell of the real archive.
+        added_improved: additions that replaced a worse elite.
+        retrains: model trainings.
+        refills: candidate-buffer refills by QD in imagination.
+        imagined_generations: imagined generations run in total.
+        empty_imagination: refills that produced no candidate (a variation offspring ran instead).
+    """
+
+    evaluations: int = 0
+    resets: int = 0
+    steps_outside: int = 0
+    recovery_steps: int = 0
+    collisions: int = 0
+    fallbacks: int = 0
+    discarded_nan: int = 0
+    invalid: int = 0
+    added_new: int = 0
+    added_improved: int = 0
+    retrains: int = 0
+    refills: int = 0
+    imagined_generations: int = 0
+    empty_imagination: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        """Plain mapping for logs and JSON."""
+        return dataclasses.asdict(self)

@@ -1,0 +1,250 @@
+"""The sequential reset-free loop (paper Algorithm 1) and its baselines.
+
+One real evaluation per :meth:`Runner.step`, in plain Python calling jitted pieces:
+
+* ``rf_qd``: candidates from QD in imagination, behaviour selection policy (safety
+  constraint + prioritisation) while inside the safe region, recovery policy over the real
+  archive while outside it;
+* ``da_qd``: a uniformly random imagined candidate, emulated resets (circle: 0.5 m outside;
+  room: on any collision);
+* ``naive_da_qd``: DA-QD never reset;
+* ``vanilla_qd``: Iso+LineDD offspring of the real archive executed directly, no model.
+
+Every algorithm starts with ``loop.random_init`` uniformly random genotypes. Every
+executed behaviour (recovery ones too) enters the replay buffer; only valid ones (no
+collision, fall or NaN) that were not recovery moves can enter the real archive. Keys are
+``fold_in(seed key, evaluation index)``, so a run resumed from a checkpoint draws exactly
+what the uninterrupted run would have.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rfqd_jax import arenas
+from rfqd_jax.algorithms.candidates import (
+    CandidateBuffer,
+    candidates_from_imagination,
+    empty_candidates,
+    rescored,
+    take,
+)
+from rfqd_jax.algorithms.counters import Counters
+from rfqd_jax.algorithms.imagined_qd import ImaginationSetup, imagined_repertoire, predict
+from rfqd_jax.algorithms.resets import needs_reset, reset_rule
+from rfqd_jax.config import Config
+from rfqd_jax.controller import NUM_PARAMS
+from rfqd_jax.model.replay_buffer import ReplayBuffer, add_trajectory, init_buffer
+from rfqd_jax.model.training import ModelState, init_model_state, train
+from rfqd_jax.qd.map_elites import ask
+from rfqd_jax.qd.metrics import archive_stats
+from rfqd_jax.qd.repertoire import AddStatus, Repertoire, add, is_filled, novelty, repertoire_from_config
+from rfqd_jax.selection.policy import CandidateView, SelectionParams, select
+from rfqd_jax.selection.recovery import recover
+from rfqd_jax.state import STATE_DIM
+from rfqd_jax.types import Array, PRNGKey
+from rfqd_jax.world import World, make_world
+from rfqd_jax.world.base import BehaviourResult
+
+MODEL_BASED = ("rf_qd", "da_qd", "naive_da_qd")
+
+
+@flax.struct.dataclass
+class LoopArrays:
+    """Device state of a run: everything numeric that a checkpoint must hold.
+
+    Attributes:
+        key: the run's root key; step keys are ``fold_in(key, evaluation)``.
+        real: the real repertoire (extras: ``disagreement`` (C,), ``local_end_pose`` (C, 3)).
+        candidates: the candidate buffer.
+        model_state: ensemble weights, optimiser and normalisers.
+        buffer: replay buffer of every executed behaviour.
+        start_state_sum: (46,) sum of observed gait-start states (imagination starts from the mean).
+        start_state_count: () how many were summed.
+    """
+
+    key: PRNGKey
+    real: Repertoire
+    candidates: CandidateBuffer
+    model_state: ModelState
+    buffer: ReplayBuffer
+    start_state_sum: Array
+    start_state_count: Array
+
+    @property
+    def start_state(self) -> Array:
+        """(46,) mean gait-start state seen so far."""
+        return self.start_state_sum / jnp.maximum(self.start_state_count, 1)
+
+
+def init_arrays(config: Config) -> LoopArrays:
+    """Empty archive, buffers and a freshly initialised model for ``config``."""
+    key, init_key = jax.random.split(jax.random.key(config.seed))
+    extras = {"disagreement": jnp.zeros(()), "local_end_pose": jnp.zeros((3,))}
+    real = repertoire_from_config(config.repertoire, NUM_PARAMS, config.task.descriptor_bound, config.seed, extras)
+    return LoopArrays(
+        key=key,
+        real=real,
+        candidates=empty_candidates(config.imagination.candidate_capacity, NUM_PARAMS),
+        model_state=init_model_state(init_key, config.model),
+        buffer=init_buffer(config.model.replay_capacity, config.model.model_step),
+        start_state_sum=jnp.zeros((STATE_DIM,), jnp.float32),
+        start_state_count=jnp.zeros((), jnp.int32),
+    )
+
+
+@jax.jit
+def _uniform_slot(key: PRNGKey, mask: Array) -> Array:
+    """A uniformly random index among the True slots of ``mask`` (K,)."""
+    return jax.random.categorical(key, jnp.where(mask, 0.0, -jnp.inf))
+
+
+@jax.jit
+def _record_start_state(arrays: LoopArrays, result: BehaviourResult) -> LoopArrays:
+    """Add the gait-start state of an execution to the running mean (finite ones only)."""
+    finite = jnp.all(jnp.isfinite(result.trajectory.states[0]))
+    return arrays.replace(
+        start_state_sum=arrays.start_state_sum + jnp.where(finite, result.trajectory.states[0], 0.0),
+        start_state_count=arrays.start_state_count + finite.astype(jnp.int32),
+    )
+
+
+@jax.jit
+def _add_to_archive(real: Repertoire, params: Array, result: BehaviourResult, disagreement: Array) -> tuple[Repertoire, Array]:
+    extras = {"disagreement": disagreement[None], "local_end_pose": result.local_end_pose[None]}
+    real, status = add(real, params[None], result.descriptor[None], result.fitness[None], extras, result.valid[None])
+    return real, status[0]
+
+
+@jax.jit
+def _archive_summary(real: Repertoire) -> dict[str, Array]:
+    stats = archive_stats(real)
+    return {"qd_score": stats.qd_score, "coverage": stats.coverage, "num_filled": stats.num_filled, "max_fitness": stats.max_fitness}
+
+
+class Runner:
+    """Holds a run's world, arena and state, and executes one real evaluation per step."""
+
+    def __init__(self, config: Config, world: World | None = None) -> None:
+        self.config = config
+        self.arena = arenas.build_arena(config.arena, config.seed)
+        self.world = world if world is not None else make_world(config, columns=arenas.columns(self.arena))
+        self.setup = ImaginationSetup.from_config(config)
+        self.selection = SelectionParams.from_config(config.selection, config.arena.beta)
+        self.reset_rule = reset_rule(config.loop.algorithm, config.arena.kind)
+        self.arrays = init_arrays(config)
+        self.counters = Counters()
+        self.last_train_report: Any = None
+
+    @property
+    def done(self) -> bool:
+        """The evaluation budget is spent."""
+        return self.counters.evaluations >= self.config.loop.budget
+
+    def _keys(self) -> tuple[PRNGKey, ...]:
+        step_key = jax.random.fold_in(self.arrays.key, self.counters.evaluations)
+        return tuple(jax.random.split(step_key, 4))
+
+    def _retrain(self, key: PRNGKey) -> None:
+        self.arrays = self.arrays.replace(model_state=self._train(key))
+        self.counters.retrains += 1
+        cand = self.arrays.candidates
+        if bool(jnp.any(cand.mask)):
+            pred = predict(self.arrays.model_state, cand.params, self.arrays.start_state, self.setup)
+            self.arrays = self.arrays.replace(candidates=rescored(cand, pred))
+
+    def _train(self, key: PRNGKey) -> ModelState:
+        model_state, self.last_train_report = train(self.arrays.model_state, self.arrays.buffer, key, self.config.model)
+        return model_state
+
+    def _refill(self, key: PRNGKey) -> None:
+        imagined, _, generations = imagined_repertoire(
+            key, self.arrays.real, self.arrays.model_state, self.arrays.start_state, self.setup
+        )
+        cand = candidates_from_imagination(imagined, self.arrays.real, self.config.imagination.candidate_capacity)
+        self.arrays = self.arrays.replace(candidates=cand)
+        self.counters.refills += 1
+        self.counters.imagined_generations += int(generations)
+
+    def _choose(self, pose: Array, keys: tuple[PRNGKey, ...]) -> tuple[Array, Array, str, bool]:
+        """Genotype (36,), its predicted disagreement, the mode, and whether it may be archived."""
+        cfg = self.config
+        algorithm = cfg.loop.algorithm
+        if self.counters.evaluations < cfg.loop.random_init:
+            return jax.random.uniform(keys[0], (NUM_PARAMS,)), jnp.zeros(()), "random", True
+        if algorithm == "vanilla_qd":
+            return ask(keys[0], self.arrays.real, cfg.variation)[0], jnp.zeros(()), "variation", True
+        if algorithm == "rf_qd" and not bool(arenas.inside_safe(self.arena, pose[:2])):
+            rec = recover(pose, self.arrays.real.extras["local_end_pose"], is_filled(self.arrays.real), self.arena)
+            self.counters.recovery_steps += 1
+            return self.arrays.real.genotypes[rec.index], jnp.zeros(()), "recovery", False
+        if not bool(jnp.any(self.arrays.candidates.mask)):
+            self._refill(keys[1])
+        cand = self.arrays.candidates
+        if not bool(jnp.any(cand.mask)):
+            self.counters.empty_imagination += 1
+            return ask(keys[0], self.arrays.real, cfg.variation)[0], jnp.zeros(()), "variation", True
+        if algorithm == "rf_qd":
+            view = CandidateView(
+                local_end_pose=cand.local_end_pose,
+                disagreement=cand.disagreement,
+                novelty=novelty(self.arrays.real, cand.descriptor, cfg.repertoire.novelty_k),
+                mask=cand.mask,
+            )
+            chosen = select(pose, view, self.arena, self.selection)
+            index = chosen.index
+            self.counters.fallbacks += int(chosen.fallback)
+        else:
+            index = _uniform_slot(keys[0], cand.mask)
+        cand, params, disagreement = take(cand, index)
+        self.arrays = self.arrays.replace(candidates=cand)
+        return params, disagreement, "candidate", True
+
+    def step(self) -> dict[str, Any]:
+        """Execute one behaviour in the world and update everything; returns the log row."""
+        cfg = self.config
+        keys = self._keys()
+        pose = self.world.pose
+        params, disagreement, mode, archivable = self._choose(pose, keys)
+        result = self.world.execute(params)
+        self.arrays = _record_start_state(self.arrays, result).replace(
+            buffer=add_trajectory(self.arrays.buffer, result.trajectory, cfg.model.model_step)
+        )
+        status = AddStatus.NOT_ADDED
+        if archivable:
+            real, status = _add_to_archive(self.arrays.real, params, result, disagreement)
+            self.arrays = self.arrays.replace(real=real)
+            status = AddStatus(int(status))
+        c = self.counters
+        c.evaluations += 1
+        c.added_new += int(status == AddStatus.NEW)
+        c.added_improved += int(status == AddStatus.IMPROVED)
+        c.collisions += int(result.collided)
+        c.discarded_nan += int(result.nan)
+        c.invalid += int(~result.valid)
+        end_distance = float(arenas.signed_distance(self.arena, result.end_pose[:2]))
+        c.steps_outside += int(end_distance <= 0.0)
+        reset = needs_reset(self.reset_rule, end_distance, cfg.arena.reset_margin, bool(result.collided))
+        if reset:
+            self.world.reset()
+            c.resets += 1
+        if cfg.loop.algorithm in MODEL_BASED and c.evaluations >= cfg.loop.random_init:
+            since = c.evaluations - cfg.loop.random_init
+            if since % cfg.loop.retrain_every == 0:
+                self._retrain(keys[2])
+        row: dict[str, Any] = {"evaluation": c.evaluations, "mode": mode, "status": status.name.lower()}
+        row.update(dict(zip(("x", "y", "yaw"), np.asarray(result.end_pose).tolist())))
+        row.update(dict(zip(("start_x", "start_y"), np.asarray(result.start_pose[:2]).tolist())))
+        row.update(dict(zip(("descriptor_x", "descriptor_y"), np.asarray(result.descriptor).tolist())))
+        row.update(
+            fitness=float(result.fitness), valid=bool(result.valid), collided=bool(result.collided),
+            end_distance=end_distance, reset=reset, disagreement=float(disagreement),
+        )
+        row.update({k: float(v) for k, v in _archive_summary(self.arrays.real).items()})
+        row.update(c.as_dict())
+        return row
