@@ -1,0 +1,89 @@
+"""Figures of a run: archive heatmap, trajectory in the arena (paper Fig. 3 style), curves."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from rfqd_jax import arenas  # noqa: E402
+from rfqd_jax.qd.repertoire import Repertoire  # noqa: E402
+
+
+def archive_heatmap(repertoire: Repertoire, path: str | Path, title: str = "archive") -> None:
+    """Fitness of every filled cell over the descriptor space (grid: image, CVT: scatter)."""
+    fit = np.asarray(repertoire.fitnesses)
+    fig, ax = plt.subplots(figsize=(5, 4.5))
+    lo, hi = repertoire.lower, repertoire.upper
+    if repertoire.kind == "grid":
+        image = np.where(np.isfinite(fit), fit, np.nan).reshape(repertoire.resolution).T
+        im = ax.imshow(image, origin="lower", extent=(lo[0], hi[0], lo[1], hi[1]), vmin=-np.pi, vmax=0, cmap="viridis")
+    else:
+        filled = np.isfinite(fit)
+        cent = np.asarray(repertoire.centroids)[filled]
+        im = ax.scatter(cent[:, 0], cent[:, 1], c=fit[filled], vmin=-np.pi, vmax=0, s=6, cmap="viridis")
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+    fig.colorbar(im, ax=ax, label="fitness")
+    ax.set_xlabel("x displacement (m)")
+    ax.set_ylabel("y displacement (m)")
+    ax.set_title(f"{title}: {int(np.isfinite(fit).sum())} cells")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def trajectory(rows: Sequence[dict[str, Any]], arena: arenas.Arena, path: str | Path, title: str = "trajectory") -> None:
+    """The robot's end-of-behaviour positions in the world, over the safe (green) and unsafe (red) regions."""
+    half = float(arena.half_extent)
+    extent = half + 1.5
+    grid = np.linspace(-extent, extent, 300)
+    xx, yy = np.meshgrid(grid, grid)
+    dist = np.asarray(arenas.signed_distance(arena, np.stack([xx, yy], -1).astype(np.float32)))
+    fig, ax = plt.subplots(figsize=(5, 5))
+    ax.contourf(xx, yy, dist > 0, levels=[-0.5, 0.5, 1.5], colors=["#f4c7c3", "#cdebc5"])
+    ax.contour(xx, yy, dist, levels=[0.0], colors="k", linewidths=0.8)
+    xs = np.array([[r["start_x"], r["x"]] for r in rows])
+    ys = np.array([[r["start_y"], r["y"]] for r in rows])
+    modes = [r["mode"] for r in rows]
+    for mode, colour in (("random", "0.5"), ("variation", "tab:purple"), ("candidate", "tab:orange"), ("recovery", "tab:blue")):
+        idx = [i for i, m in enumerate(modes) if m == mode]
+        if idx:
+            ax.plot(xs[idx].T, ys[idx].T, color=colour, lw=0.8)
+            ax.plot([], [], color=colour, label=mode)
+    resets = [i for i, r in enumerate(rows) if r["reset"]]
+    if resets:
+        ax.scatter(xs[resets, 1], ys[resets, 1], marker="x", color="k", label="reset", zorder=3)
+    ax.set_aspect("equal")
+    ax.set_xlim(-extent, extent)
+    ax.set_ylim(-extent, extent)
+    ax.legend(loc="upper right", fontsize=7)
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def curves(rows: Sequence[dict[str, Any]], path: str | Path) -> None:
+    """QD-score, coverage and the safety counters over real evaluations."""
+    ev = np.array([r["evaluation"] for r in rows])
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.5))
+    axes[0].plot(ev, [r["qd_score"] for r in rows])
+    axes[0].set_ylabel("QD-score")
+    axes[1].plot(ev, [100 * r["coverage"] for r in rows])
+    axes[1].set_ylabel("coverage (%)")
+    for key in ("steps_outside", "resets", "recovery_steps", "collisions", "fallbacks"):
+        axes[2].plot(ev, [r[key] for r in rows], label=key)
+    axes[2].legend(fontsize=7)
+    axes[2].set_ylabel("count")
+    for ax in axes:
+        ax.set_xlabel("real evaluations")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

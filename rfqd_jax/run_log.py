@@ -1,0 +1,74 @@
+"""A run directory's logs: the resolved config, a metrics CSV and TensorBoard scalars."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from tensorboardX import SummaryWriter
+
+from rfqd_jax.config import Config, config_to_dict
+from rfqd_jax.qd.repertoire import Repertoire
+
+SCALARS = ("qd_score", "coverage", "num_filled", "steps_outside", "resets", "recovery_steps", "collisions", "fallbacks")
+
+
+def write_config(config: Config, run_dir: Path) -> None:
+    """``config.yaml``: every setting of the run, defaults included."""
+    (run_dir / "config.yaml").write_text(yaml.safe_dump(config_to_dict(config), sort_keys=False))
+
+
+class MetricsLog:
+    """Appends one row per evaluation to ``metrics.csv`` and scalars to TensorBoard."""
+
+    def __init__(self, run_dir: Path, fields: list[str]) -> None:
+        self._path = run_dir / "metrics.csv"
+        new = not self._path.exists()
+        self._file = self._path.open("a", newline="")
+        self._writer = csv.DictWriter(self._file, fieldnames=fields)
+        if new:
+            self._writer.writeheader()
+        self._tb = SummaryWriter(str(run_dir / "tensorboard"))
+
+    def append(self, row: dict[str, Any]) -> None:
+        """Write one row (flushed, so a killed run loses nothing already logged)."""
+        self._writer.writerow(row)
+        self._file.flush()
+        for key in SCALARS:
+            self._tb.add_scalar(key, row[key], row["evaluation"])
+
+    def close(self) -> None:
+        """Flush and close both sinks."""
+        self._file.close()
+        self._tb.close()
+
+
+def read_metrics(run_dir: Path) -> list[dict[str, Any]]:
+    """Rows of ``metrics.csv`` with numbers and booleans parsed back."""
+    def parse(value: str) -> Any:
+        if value in ("True", "False"):
+            return value == "True"
+        for kind in (int, float):
+            try:
+                return kind(value)
+            except ValueError:
+                pass
+        return value
+
+    with (run_dir / "metrics.csv").open() as fh:
+        return [{k: parse(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+
+
+def save_archive(repertoire: Repertoire, path: Path) -> None:
+    """The archive as ``.npz``: genotypes, fitnesses (-inf empty), descriptors, centroids, extras."""
+    arrays = {
+        "genotypes": np.asarray(repertoire.genotypes),
+        "fitnesses": np.asarray(repertoire.fitnesses),
+        "descriptors": np.asarray(repertoire.descriptors),
+        "centroids": np.asarray(repertoire.centroids),
+    }
+    arrays.update({f"extras_{k}": np.asarray(v) for k, v in repertoire.extras.items()})
+    np.savez(path, **arrays)
