@@ -1,0 +1,89 @@
+"""The reset-free loop on the real hexapod (MuJoCo C world), with small models."""
+
+import jax
+import numpy as np
+import pytest
+
+from rfqd_jax.algorithms.loop import Runner
+from rfqd_jax.algorithms.resets import ResetRule, needs_reset, reset_rule
+from rfqd_jax.config import load_config
+
+SMALL = [
+    "model.hidden_sizes=[32, 32]",
+    "model.model_step=10",
+    "model.max_epochs=15",
+    "model.replay_capacity=20000",
+    "imagination.batch_size=64",
+    "imagination.num_added=30",
+    "imagination.max_generations=8",
+    "imagination.candidate_capacity=32",
+]
+
+_TRACES = {"count": 0}
+
+
+def _count_traces(event: str, duration: float, **kwargs) -> None:
+    if event == "/jax/core/compile/jaxpr_trace_duration":
+        _TRACES["count"] += 1
+
+
+jax.monitoring.register_event_duration_secs_listener(_count_traces)
+
+
+def _runner(algorithm: str, *extra: str) -> Runner:
+    return Runner(load_config(overrides=SMALL + [f"loop.algorithm={algorithm}", *extra]))
+
+
+def test_reset_rules_follow_the_paper():
+    assert reset_rule("rf_qd", "circle") is ResetRule.OUTSIDE_MARGIN
+    assert reset_rule("vanilla_qd", "circle") is ResetRule.OUTSIDE_MARGIN
+    assert reset_rule("naive_da_qd", "circle") is ResetRule.NEVER
+    assert reset_rule("da_qd", "room") is ResetRule.ON_COLLISION
+    assert reset_rule("rf_qd", "room") is ResetRule.NEVER
+    assert needs_reset(ResetRule.OUTSIDE_MARGIN, -0.6, 0.5, False)
+    assert not needs_reset(ResetRule.OUTSIDE_MARGIN, -0.4, 0.5, False)
+    assert needs_reset(ResetRule.ON_COLLISION, 1.0, 0.5, True)
+
+
+def test_runs_are_reproducible_and_counters_consistent():
+    rows = []
+    for _ in range(2):
+        runner = _runner("rf_qd", "loop.budget=30", "loop.random_init=20", "loop.retrain_every=10")
+        rows.append([runner.step() for _ in range(30)])
+    for a, b in zip(*rows):
+        assert a == b
+    last = rows[0][-1]
+    assert last["evaluation"] == 30 and last["retrains"] == 2 and last["refills"] >= 1
+    assert last["added_new"] == last["num_filled"]
+    assert {r["mode"] for r in rows[0][:20]} == {"random"}
+    assert {r["mode"] for r in rows[0][20:]} <= {"candidate", "recovery", "variation"}
+
+
+def test_no_recompilation_inside_the_loop():
+    runner = _runner("rf_qd", "loop.budget=60", "loop.random_init=20", "loop.retrain_every=10")
+    for _ in range(32):  # warm-up: random steps, a first training, a refill, selections, a retrain
+        runner.step()
+    before = _TRACES["count"]
+    refills, retrains = runner.counters.refills, runner.counters.retrains
+    for _ in range(22):
+        runner.step()
+    assert runner.counters.retrains > retrains  # the window holds retraining ...
+    assert runner.counters.refills > refills  # ... and refilling by imagination
+    assert _TRACES["count"] == before
+
+
+@pytest.mark.slow
+def test_rf_qd_is_safer_than_the_baselines_in_a_small_circle():
+    """Same seed and budget, a 0.8 m circle: RF-QD leaves it less and is reset less."""
+    extra = ["loop.budget=160", "loop.random_init=40", "loop.retrain_every=40", "arena.radius=0.8", "arena.reset_margin=0.3"]
+    final = {alg: None for alg in ("rf_qd", "da_qd", "vanilla_qd")}
+    for alg in final:
+        runner = _runner(alg, *extra)
+        while not runner.done:
+            row = runner.step()
+        final[alg] = row
+    print({alg: {k: r[k] for k in ("steps_outside", "resets", "recovery_steps", "fallbacks", "coverage")} for alg, r in final.items()})
+    for base in ("da_qd", "vanilla_qd"):
+        assert final["rf_qd"]["steps_outside"] < final[base]["steps_outside"]
+        assert final["rf_qd"]["resets"] < final[base]["resets"]
+    assert final["rf_qd"]["coverage"] > 0 and np.isfinite(final["rf_qd"]["qd_score"])
