@@ -62,6 +62,16 @@ def read_metrics(run_dir: Path) -> list[dict[str, Any]]:
         return [{k: parse(v) for k, v in row.items()} for row in csv.DictReader(fh)]
 
 
+def truncate_metrics(run_dir: Path, evaluation: int) -> None:
+    """Drop rows logged after ``evaluation`` (they will be logged again by the resumed run)."""
+    path = run_dir / "metrics.csv"
+    if not path.exists():
+        return
+    lines = path.read_text().splitlines(keepends=True)
+    kept = lines[:1] + [ln for ln in lines[1:] if int(ln.split(",", 1)[0]) <= evaluation]
+    path.write_text("".join(kept))
+
+
 def save_archive(repertoire: Repertoire, path: Path) -> None:
     """The archive as ``.npz``: genotypes, fitnesses (-inf empty), descriptors, centroids, extras."""
     arrays = {

@@ -1,0 +1,77 @@
+"""Checkpoints: exact continuation, damaged checkpoints detected, config changes refused."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rfqd_jax.algorithms.loop import Runner
+from rfqd_jax.checkpoint import CheckpointError, RunCheckpoints
+from rfqd_jax.config import load_config
+
+TINY = [
+    "model.hidden_sizes=[16, 16]",
+    "model.model_step=10",
+    "model.max_epochs=4",
+    "model.replay_capacity=4000",
+    "imagination.batch_size=32",
+    "imagination.num_added=8",
+    "imagination.max_generations=4",
+    "imagination.candidate_capacity=16",
+    "loop.random_init=8",
+    "loop.retrain_every=6",
+]
+
+
+def _runner(*extra: str) -> Runner:
+    return Runner(load_config(overrides=TINY + list(extra)))
+
+
+def test_restore_continues_exactly(tmp_path: Path):
+    runner = _runner()
+    for _ in range(12):
+        runner.step()
+    store = RunCheckpoints(tmp_path, keep=2)
+    store.save(runner)
+    expected = [runner.step() for _ in range(8)]
+    fresh = _runner()
+    assert store.restore(fresh).evaluation == 12
+    assert [fresh.step() for _ in range(8)] == expected
+    np.testing.assert_array_equal(np.asarray(fresh.arrays.real.genotypes), np.asarray(runner.arrays.real.genotypes))
+
+
+def test_damaged_newest_checkpoint_falls_back_to_the_previous(tmp_path: Path):
+    runner = _runner()
+    store = RunCheckpoints(tmp_path, keep=3)
+    for _ in range(5):
+        runner.step()
+    store.save(runner)
+    for _ in range(5):
+        runner.step()
+    store.save(runner)
+    assert store.steps() == [5, 10]
+    newest = tmp_path / "checkpoints" / "10"
+    victim = max((p for p in newest.rglob("*") if p.is_file()), key=lambda p: p.stat().st_size)
+    data = bytearray(victim.read_bytes())
+    data[len(data) // 2 : len(data) // 2 + 64] = bytes(64)
+    victim.write_bytes(bytes(data))
+    fresh = _runner()
+    restored = store.restore(fresh)
+    assert restored.evaluation == 5 and restored.skipped == [10]
+    assert fresh.counters.evaluations == 5
+
+
+def test_resume_with_another_config_is_refused(tmp_path: Path):
+    runner = _runner()
+    runner.step()
+    store = RunCheckpoints(tmp_path, keep=1)
+    store.save(runner)
+    other = _runner("selection.novelty_weight=0.5")
+    with pytest.raises(CheckpointError, match="selection.novelty_weight"):
+        store.restore(other)
+    assert store.restore(other, allow_config_change=True).evaluation == 1
+
+
+def test_no_checkpoint_is_an_error(tmp_path: Path):
+    with pytest.raises(CheckpointError, match="no intact checkpoint"):
+        RunCheckpoints(tmp_path, keep=1).restore(_runner())
