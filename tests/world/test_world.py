@@ -1,8 +1,8 @@
 """The World interface on both backends: outputs, state save/restore, NaN and collision flags."""
 
 import jax
-import mujoco
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
 
