@@ -4,7 +4,9 @@ One real evaluation per :meth:`Runner.step`, in plain Python calling jitted piec
 
 * ``rf_qd``: candidates from QD in imagination, behaviour selection policy (safety
   constraint + prioritisation) while inside the safe region, recovery policy over the real
-  archive while outside it;
+  archive while outside it. When no candidate passes the constraint (the paper is silent),
+  ``selection.fallback`` decides: ``safest`` executes the candidate of highest predicted
+  epsilon, ``recovery`` runs the recovery policy instead; both are counted as fallbacks;
 * ``da_qd``: a uniformly random imagined candidate, emulated resets (circle: 0.5 m outside;
   room: on any collision);
 * ``naive_da_qd``: DA-QD never reset;
@@ -171,6 +173,12 @@ class Runner:
         self.counters.refills += 1
         self.counters.imagined_generations += int(generations)
 
+    def _recovery(self, pose: Array) -> tuple[Array, Array, str, bool]:
+        """Greedy recovery over the real archive: the entry projected to end safest."""
+        rec = recover(pose, self.arrays.real.extras["local_end_pose"], is_filled(self.arrays.real), self.arena)
+        self.counters.recovery_steps += 1
+        return self.arrays.real.genotypes[rec.index], jnp.zeros(()), "recovery", False
+
     def _choose(self, pose: Array, keys: tuple[PRNGKey, ...]) -> tuple[Array, Array, str, bool]:
         """Genotype (36,), its predicted disagreement, the mode, and whether it may be archived."""
         cfg = self.config
@@ -180,9 +188,7 @@ class Runner:
         if algorithm == "vanilla_qd":
             return ask(keys[0], self.arrays.real, cfg.variation)[0], jnp.zeros(()), "variation", True
         if algorithm == "rf_qd" and not bool(arenas.inside_safe(self.arena, pose[:2])):
-            rec = recover(pose, self.arrays.real.extras["local_end_pose"], is_filled(self.arrays.real), self.arena)
-            self.counters.recovery_steps += 1
-            return self.arrays.real.genotypes[rec.index], jnp.zeros(()), "recovery", False
+            return self._recovery(pose)
         if not bool(jnp.any(self.arrays.candidates.mask)):
             self._refill(keys[1])
         cand = self.arrays.candidates
@@ -198,7 +204,10 @@ class Runner:
             )
             chosen = select(pose, view, self.arena, self.selection)
             index = chosen.index
-            self.counters.fallbacks += int(chosen.fallback)
+            if bool(chosen.fallback):
+                self.counters.fallbacks += 1
+                if cfg.selection.fallback == "recovery":
+                    return self._recovery(pose)
         else:
             index = _uniform_slot(keys[0], cand.mask)
         cand, params, disagreement = take(cand, index)

@@ -87,3 +87,18 @@ def test_rf_qd_is_safer_than_the_baselines_in_a_small_circle():
         assert final["rf_qd"]["steps_outside"] < final[base]["steps_outside"]
         assert final["rf_qd"]["resets"] < final[base]["resets"]
     assert final["rf_qd"]["coverage"] > 0 and np.isfinite(final["rf_qd"]["qd_score"])
+
+
+def test_room_with_columns_and_recovery_fallback_runs():
+    runner = _runner(
+        "rf_qd", "arena.kind=room", "arena.num_columns=5", "selection.constraint=minimal",
+        "selection.safety_weight=1.0", "selection.disagreement_weight=-1.0", "selection.novelty_weight=0.0",
+        "selection.fallback=recovery", "loop.budget=30", "loop.random_init=20", "loop.retrain_every=10",
+    )
+    assert runner.world._obstacles.size == 4 + 5  # walls and columns exist as geoms
+    rows = [runner.step() for _ in range(30)]
+    last = rows[-1]
+    assert last["evaluation"] == 30 and last["retrains"] == 2
+    assert last["recovery_steps"] == sum(r["mode"] == "recovery" for r in rows)
+    assert last["recovery_steps"] >= last["fallbacks"]  # every fallback ran the recovery policy
+    assert last["invalid"] >= last["collisions"]
