@@ -1,0 +1,124 @@
+"""``python -m rfqd_jax.evaluate RUN_DIR``: re-execute a run's final archive from resets.
+
+Every elite of ``RUN_DIR/archive.npz`` is executed again from the reset pose — batched on
+MJX (default) and/or one by one on the MuJoCo C backend — and the re-measured descriptors
+and fitnesses are inserted into an empty archive of the same shape. Reported: the archive's
+own QD-score and coverage beside the true ones, and how far the descriptors moved. The
+numbers are printed and written to ``RUN_DIR/evaluation.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import jax.numpy as jnp
+import numpy as np
+
+from rfqd_jax.config import Config, ConfigError, load_config
+
+EXIT_ERROR = 2
+
+
+def _reexecute(config: Config, genotypes: np.ndarray, backend: str, batch: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Descriptors (N, 2), fitnesses (N,) and validity (N,) of ``genotypes`` (N, 36) from resets."""
+    from rfqd_jax import arenas
+    from rfqd_jax.world.scene import build_scene
+
+    arena = arenas.build_arena(config.arena, config.seed)
+    scene = build_scene(config.world, config.arena, arenas.columns(arena))
+    desc, fit, valid = [], [], []
+    if backend == "mjx":
+        from rfqd_jax.world.mjx_world import MjxBatchWorld
+
+        world = MjxBatchWorld(scene, config.world, config.controller)
+        for start in range(0, len(genotypes), batch):
+            chunk = genotypes[start : start + batch]
+            padded = np.concatenate([chunk, np.repeat(chunk[-1:], batch - len(chunk), axis=0)])  # one compiled shape
+            result = world.evaluate_from_reset(jnp.asarray(padded))
+            desc.append(np.asarray(result.descriptor)[: len(chunk)])
+            fit.append(np.asarray(result.fitness)[: len(chunk)])
+            valid.append(np.asarray(result.valid)[: len(chunk)])
+    else:
+        from rfqd_jax.world.mujoco_world import MujocoWorld
+
+        world = MujocoWorld(scene, config.world, config.controller)
+        for params in genotypes:
+            world.reset()
+            result = world.execute(jnp.asarray(params))
+            desc.append(np.asarray(result.descriptor)[None])
+            fit.append(np.asarray(result.fitness)[None])
+            valid.append(np.asarray(result.valid)[None])
+    return np.concatenate(desc), np.concatenate(fit), np.concatenate(valid)
+
+
+def evaluate_run(run_dir: Path, backends: list[str], batch: int = 256) -> dict[str, Any]:
+    """Re-execute the archive of ``run_dir`` on each backend; returns the report."""
+    from rfqd_jax.qd.metrics import archive_stats
+    from rfqd_jax.qd.repertoire import add, repertoire_from_config
+
+    config = load_config(run_dir / "config.yaml")
+    archive = np.load(run_dir / "archive.npz")
+    filled = np.isfinite(archive["fitnesses"])
+    genotypes = archive["genotypes"][filled].astype(np.float32)
+    empty = repertoire_from_config(config.repertoire, genotypes.shape[1], config.task.descriptor_bound, config.seed)
+    own = empty.replace(
+        genotypes=jnp.asarray(archive["genotypes"]),
+        fitnesses=jnp.asarray(archive["fitnesses"]),
+        descriptors=jnp.asarray(archive["descriptors"]),
+    )
+    own_stats = archive_stats(own)
+    report: dict[str, Any] = {
+        "elites": int(filled.sum()),
+        "archive": {"qd_score": float(own_stats.qd_score), "coverage": float(own_stats.coverage)},
+    }
+    for backend in backends:
+        desc, fit, valid = _reexecute(config, genotypes, backend, batch)
+        true, _ = add(empty, jnp.asarray(genotypes), jnp.asarray(desc), jnp.asarray(fit), {}, jnp.asarray(valid))
+        stats = archive_stats(true)
+        moved = np.linalg.norm(desc - archive["descriptors"][filled], axis=-1)
+        report[backend] = {
+            "qd_score": float(stats.qd_score),
+            "coverage": float(stats.coverage),
+            "valid": int(valid.sum()),
+            "descriptor_shift_median": float(np.median(moved)) if len(moved) else 0.0,
+            "descriptor_shift_mean": float(np.mean(moved)) if len(moved) else 0.0,
+            "descriptor_shift_max": float(np.max(moved)) if len(moved) else 0.0,
+            "fitness_shift_mean": float(np.mean(np.abs(fit - archive["fitnesses"][filled]))) if len(fit) else 0.0,
+        }
+    return report
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI entry point; returns the exit status."""
+    parser = argparse.ArgumentParser(prog="python -m rfqd_jax.evaluate", description=__doc__.split("\n\n")[0])
+    parser.add_argument("run_dir", type=Path)
+    parser.add_argument("--backend", choices=["mjx", "mujoco", "both"], default="mjx")
+    parser.add_argument("--batch", type=int, default=256, help="MJX robots per batch")
+    args = parser.parse_args(argv)
+    if not (args.run_dir / "archive.npz").exists() or not (args.run_dir / "config.yaml").exists():
+        print(f"error: {args.run_dir} holds no finished run (archive.npz and config.yaml)", file=sys.stderr)
+        return EXIT_ERROR
+    backends = ["mjx", "mujoco"] if args.backend == "both" else [args.backend]
+    try:
+        report = evaluate_run(args.run_dir, backends, args.batch)
+    except ConfigError as err:
+        print(f"config error: {err}", file=sys.stderr)
+        return EXIT_ERROR
+    (args.run_dir / "evaluation.json").write_text(json.dumps(report, indent=2))
+    print(f"{'':<10} {'QD-score':>10} {'coverage':>9} {'desc shift (median/max, m)':>28}")
+    print(f"{'archive':<10} {report['archive']['qd_score']:>10.1f} {100 * report['archive']['coverage']:>8.2f}%")
+    for backend in backends:
+        r = report[backend]
+        print(
+            f"{backend:<10} {r['qd_score']:>10.1f} {100 * r['coverage']:>8.2f}% "
+            f"{r['descriptor_shift_median']:>13.3f} / {r['descriptor_shift_max']:.3f}"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

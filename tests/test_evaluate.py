@@ -1,0 +1,40 @@
+"""Re-executing a run's archive from resets reports true QD metrics beside the archive's."""
+
+import json
+
+import numpy as np
+
+from rfqd_jax.algorithms.loop import Runner
+from rfqd_jax.config import load_config
+from rfqd_jax.evaluate import evaluate_run, main
+from rfqd_jax.run_log import save_archive, write_config
+from tests.test_checkpoint import TINY
+
+
+def _finished_run(tmp_path):
+    config = load_config(overrides=TINY + ["loop.algorithm=vanilla_qd", f"loop.run_dir={tmp_path}"])
+    runner = Runner(config)
+    for _ in range(12):
+        runner.step()
+    write_config(config, tmp_path)
+    save_archive(runner.arrays.real, tmp_path / "archive.npz")
+    return runner
+
+
+def test_c_backend_reproduces_an_archive_made_from_resets(tmp_path):
+    runner = _finished_run(tmp_path)
+    report = evaluate_run(tmp_path, ["mujoco"])
+    filled = int(np.isfinite(np.asarray(runner.arrays.real.fitnesses)).sum())
+    assert report["elites"] == filled > 0
+    assert report["mujoco"]["valid"] == filled
+    # reset-free start states differ from the reset pose, so descriptors move a little
+    assert report["mujoco"]["descriptor_shift_median"] < 0.1
+    assert 0 < report["mujoco"]["coverage"] <= report["archive"]["coverage"] + 1e-9
+    assert report["archive"]["qd_score"] > 0
+
+
+def test_cli_writes_the_report_and_rejects_an_empty_dir(tmp_path):
+    _finished_run(tmp_path)
+    assert main([str(tmp_path), "--backend", "mujoco"]) == 0
+    assert json.loads((tmp_path / "evaluation.json").read_text())["mujoco"]["coverage"] > 0
+    assert main([str(tmp_path / "missing")]) == 2
