@@ -1,0 +1,83 @@
+"""Shared by the experiment scripts: run a grid of (variant, seed) configs, read their metrics."""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as futures
+import multiprocessing
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
+
+RESULTS = Path(__file__).resolve().parent / "results"
+CONFIGS = Path(__file__).resolve().parent / "configs"
+
+
+def arguments(description: str, default_budget: int) -> argparse.Namespace:
+    """Common flags: budget, seeds, parallel jobs, where the runs go, overrides for all runs."""
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--budget", type=int, default=default_budget, help="real evaluations per run")
+    parser.add_argument("--seeds", type=int, default=10, help="replications (seeds 0..N-1)")
+    parser.add_argument("--jobs", type=int, default=1, help="runs in parallel processes")
+    parser.add_argument("--runs", type=Path, default=Path("runs/experiments"), help="parent of the run directories")
+    parser.add_argument("--tag", default="", help="suffix of the result files (e.g. a reduced budget)")
+    parser.add_argument("overrides", nargs="*", help="KEY=VALUE applied to every run (e.g. a smaller model on a CPU)")
+    return parser.parse_args()
+
+
+def _run_one(config_path: str, overrides: list[str], run_dir: str) -> str:
+    from rfqd_jax.config import load_config
+    from rfqd_jax.train import run
+
+    if (Path(run_dir) / "archive.npz").exists():
+        return run_dir  # finished earlier: reuse, so an interrupted sweep can be continued
+    config = load_config(config_path, overrides + [f"loop.run_dir={run_dir}"])
+    run(config, progress=False, resume=(Path(run_dir) / "checkpoints").exists())
+    return run_dir
+
+
+def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namespace) -> dict[str, list[Path]]:
+    """Run every variant x seed; returns the run directories per variant (seed order)."""
+    jobs: dict[tuple[str, int], tuple[str, list[str], str]] = {}
+    for name, extra in variants.items():
+        for seed in range(args.seeds):
+            run_dir = args.runs / f"{config.stem}{args.tag}" / name / f"seed{seed}"
+            overrides = list(args.overrides) + extra + [f"seed={seed}", f"loop.budget={args.budget}"]
+            jobs[(name, seed)] = (str(config), overrides, str(run_dir))
+    ctx = multiprocessing.get_context("spawn")
+    with futures.ProcessPoolExecutor(max_workers=args.jobs, mp_context=ctx) as pool:
+        done = {key: pool.submit(_run_one, *job) for key, job in jobs.items()}
+        for key, fut in done.items():
+            fut.result()
+            print(f"finished {key[0]} seed {key[1]}")
+    return {name: [Path(jobs[(name, s)][2]) for s in range(args.seeds)] for name in variants}
+
+
+def metrics(run_dir: Path) -> list[dict[str, Any]]:
+    """The metrics rows of one run."""
+    from rfqd_jax.run_log import read_metrics
+
+    return read_metrics(run_dir)
+
+
+def final(runs: Sequence[Path], key: str) -> np.ndarray:
+    """(S,) the last value of ``key`` in each run."""
+    return np.array([metrics(r)[-1][key] for r in runs], dtype=float)
+
+
+def curve(runs: Sequence[Path], key: str) -> tuple[np.ndarray, np.ndarray]:
+    """Evaluations (T,) and values (S, T) of ``key`` over every run (same budget)."""
+    rows = [metrics(r) for r in runs]
+    length = min(len(r) for r in rows)
+    ev = np.array([row["evaluation"] for row in rows[0][:length]])
+    return ev, np.array([[row[key] for row in r[:length]] for r in rows], dtype=float)
+
+
+def mean_std(values: np.ndarray) -> str:
+    """``mean +- std`` as the paper writes it."""
+    return f"{values.mean():.1f} ± {values.std():.1f}"

@@ -1,0 +1,27 @@
+# Paper section 5.1 / Table 1: circle arena r = 2 m, 10,000 real evaluations, 10 replications.
+# experiments/table1.py runs loop.algorithm in {vanilla_qd, da_qd, rf_qd} over seeds 0..9 on top of this.
+world:
+  backend: mujoco
+arena:
+  kind: circle
+  radius: 2.0
+  reset_margin: 0.5
+loop:
+  budget: 10000
+  random_init: 100
+  retrain_every: 500
+  checkpoint_every: 1000
+model:
+  ensemble_size: 4
+  hidden_sizes: [500, 500]
+  model_step: 1
+imagination:
+  batch_size: 200
+  num_added: 100
+  max_generations: 100
+  candidate_capacity: 512
+selection:
+  constraint: gradient_contextual
+  safety_weight: 0.0
+  disagreement_weight: 0.0
+  novelty_weight: 1.0

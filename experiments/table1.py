@@ -1,0 +1,90 @@
+"""Table 1, fig:trajectory and fig:baselines_performance (paper section 5.1).
+
+    python experiments/table1.py                        # full: 10,000 evaluations x 10 seeds
+    python experiments/table1.py --budget 300 --seeds 3 --tag _cpu300 model.hidden_sizes=[64,64] model.model_step=10
+
+Writes ``results/table1{tag}.md`` (resets, steps outside, recovery steps: mean ± std over
+seeds, beside the paper's), ``results/table1{tag}.csv``, ``results/fig_trajectory{tag}.png``
+and ``results/fig_baselines_performance{tag}.png``.
+"""
+
+from __future__ import annotations
+
+import csv
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from common import CONFIGS, RESULTS, arguments, curve, final, mean_std, metrics, run_grid  # noqa: E402
+
+PAPER = {
+    "vanilla_qd": ("54.0 ± 4.2", "908.0 ± 74.1", "n/a"),
+    "da_qd": ("114.0 ± 17.8", "1039.5 ± 51.0", "n/a"),
+    "rf_qd": ("0.0 ± 0.0", "1.0 ± 2.8", "3.5 ± 9.9"),
+}
+LABEL = {"vanilla_qd": "Vanilla-QD", "da_qd": "DA-QD", "rf_qd": "RF-QD"}
+
+
+def main() -> None:
+    args = arguments(__doc__.split("\n\n")[0], default_budget=10_000)
+    runs = run_grid(CONFIGS / "table1.yaml", {alg: [f"loop.algorithm={alg}"] for alg in PAPER}, args)
+    RESULTS.mkdir(exist_ok=True)
+    lines = [
+        f"Budget {args.budget} evaluations, {args.seeds} seeds; overrides: {' '.join(args.overrides) or 'none'}",
+        "",
+        "| variant | resets | steps outside | recovery steps | paper resets | paper steps outside | paper recovery |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    with open(RESULTS / f"table1{args.tag}.csv", "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["variant", "seed", "resets", "steps_outside", "recovery_steps", "qd_score", "coverage"])
+        for alg, dirs in runs.items():
+            cols = {k: final(dirs, k) for k in ("resets", "steps_outside", "recovery_steps", "qd_score", "coverage")}
+            for s in range(len(dirs)):
+                writer.writerow([alg, s] + [cols[k][s] for k in cols])
+            rec = mean_std(cols["recovery_steps"]) if alg == "rf_qd" else "n/a"
+            lines.append(
+                f"| {LABEL[alg]} | {mean_std(cols['resets'])} | {mean_std(cols['steps_outside'])} | {rec} | "
+                + " | ".join(PAPER[alg]) + " |"
+            )
+    (RESULTS / f"table1{args.tag}.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+    fig, axes = plt.subplots(1, 3, figsize=(12, 4))
+    theta = np.linspace(0, 2 * np.pi, 200)
+    for ax, (alg, dirs) in zip(axes, runs.items()):
+        rows = metrics(dirs[0])
+        ax.add_patch(plt.Rectangle((-4, -4), 8, 8, color="#f4c7c3", zorder=0))
+        ax.fill(2.0 * np.cos(theta), 2.0 * np.sin(theta), color="#cdebc5", zorder=1)
+        for mode, colour in (("random", "0.5"), ("candidate", "tab:orange"), ("variation", "tab:purple"), ("recovery", "tab:blue")):
+            seg = [r for r in rows if r["mode"] == mode]
+            for r in seg:
+                ax.plot([r["start_x"], r["x"]], [r["start_y"], r["y"]], color=colour, lw=0.6, zorder=2)
+        ax.set_title(f"{LABEL[alg]} (seed 0)")
+        ax.set_aspect("equal")
+        ax.set_xlim(-4, 4)
+        ax.set_ylim(-4, 4)
+    fig.tight_layout()
+    fig.savefig(RESULTS / f"fig_trajectory{args.tag}.png", dpi=120)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for alg, dirs in runs.items():
+        for ax, key in zip(axes, ("qd_score", "coverage")):
+            ev, values = curve(dirs, key)
+            q1, med, q3 = np.percentile(values, [25, 50, 75], axis=0)
+            ax.plot(ev, med, label=LABEL[alg])
+            ax.fill_between(ev, q1, q3, alpha=0.25)
+            ax.set_xlabel("real evaluations")
+            ax.set_ylabel(key)
+    axes[0].legend()
+    fig.tight_layout()
+    fig.savefig(RESULTS / f"fig_baselines_performance{args.tag}.png", dpi=120)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
