@@ -1,0 +1,69 @@
+"""fig:policy_comparison (paper section 5.2): final coverage against recovery steps.
+
+    python experiments/policy_comparison.py                 # 25 variants x 10 seeds x 10,000 evaluations
+    python experiments/policy_comparison.py --budget 300 --seeds 2 --tag _cpu300 model.hidden_sizes=[64,64] model.model_step=10
+
+Writes ``results/policy_comparison{tag}.csv``, ``.md`` and ``.png``.
+"""
+
+from __future__ import annotations
+
+import csv
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from common import CONFIGS, RESULTS, arguments, final, mean_std, run_grid  # noqa: E402
+
+CONSTRAINTS = ("minimal", "contextual", "gradient_minimal", "gradient_contextual", "soft")
+PRIORITIES = {  # (safety, disagreement, novelty) weights
+    "novelty": (0.0, 0.0, 1.0),
+    "high_disagreement": (0.0, 1.0, 0.0),
+    "low_disagreement": (0.0, -1.0, 0.0),
+    "safety": (1.0, 0.0, 0.0),
+    "safety_low_disagreement": (1.0, -1.0, 0.0),
+}
+
+
+def main() -> None:
+    args = arguments(__doc__.split("\n\n")[0], default_budget=10_000)
+    variants = {
+        f"{c}-{p}": [
+            f"selection.constraint={c}", f"selection.safety_weight={w[0]}",
+            f"selection.disagreement_weight={w[1]}", f"selection.novelty_weight={w[2]}",
+        ]
+        for c in CONSTRAINTS
+        for p, w in PRIORITIES.items()
+    }
+    runs = run_grid(CONFIGS / "policy_comparison.yaml", variants, args)
+    lines = ["| constraint | prioritisation | final coverage (%) | recovery steps | steps outside |", "| --- | --- | --- | --- | --- |"]
+    fig, ax = plt.subplots(figsize=(7, 5))
+    markers = dict(zip(PRIORITIES, "os^vD"))
+    with open(RESULTS / f"policy_comparison{args.tag}.csv", "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["constraint", "priority", "seed", "coverage", "recovery_steps", "steps_outside"])
+        for name, dirs in runs.items():
+            constraint, priority = name.split("-")
+            cov, rec, out = (final(dirs, k) for k in ("coverage", "recovery_steps", "steps_outside"))
+            for s in range(len(dirs)):
+                writer.writerow([constraint, priority, s, cov[s], rec[s], out[s]])
+            lines.append(f"| {constraint} | {priority} | {mean_std(100 * cov)} | {mean_std(rec)} | {mean_std(out)} |")
+            colour = f"C{CONSTRAINTS.index(constraint)}"
+            ax.errorbar(rec.mean(), 100 * cov.mean(), xerr=rec.std(), yerr=100 * cov.std(), fmt=markers[priority], color=colour, alpha=0.8)
+    for i, c in enumerate(CONSTRAINTS):
+        ax.plot([], [], "s", color=f"C{i}", label=c)
+    for p, m in markers.items():
+        ax.plot([], [], m, color="0.4", label=p)
+    ax.set_xlabel("recovery steps")
+    ax.set_ylabel("final coverage (%)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(RESULTS / f"policy_comparison{args.tag}.png", dpi=120)
+    (RESULTS / f"policy_comparison{args.tag}.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,82 @@
+"""fig:environments and fig:advanced_qd_scores (paper section 5.3): rooms with 0-15 columns.
+
+RF-QD (minimal constraint, safety + low disagreement) against DA-QD reset on any collision
+and naive DA-QD (never reset).
+
+    python experiments/rooms.py
+    python experiments/rooms.py --budget 300 --seeds 2 --tag _cpu300 model.hidden_sizes=[64,64] model.model_step=10
+
+Writes ``results/rooms{tag}.csv``, ``.md``, ``rooms_qd_scores{tag}.png`` (QD-score against the
+number of obstacles) and ``rooms_examples{tag}.png`` (seed-0 trajectories and archives).
+"""
+
+from __future__ import annotations
+
+import csv
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from common import CONFIGS, RESULTS, arguments, final, mean_std, metrics, run_grid  # noqa: E402
+
+COLUMNS = (0, 5, 10, 15)
+ALGORITHMS = {"rf_qd": "RF-QD", "da_qd": "DA-QD (collision resets)", "naive_da_qd": "naive DA-QD"}
+
+
+def main() -> None:
+    args = arguments(__doc__.split("\n\n")[0], default_budget=10_000)
+    variants = {f"{alg}-{n}": [f"loop.algorithm={alg}", f"arena.num_columns={n}"] for alg in ALGORITHMS for n in COLUMNS}
+    runs = run_grid(CONFIGS / "rooms.yaml", variants, args)
+    lines = ["| algorithm | columns | QD-score | coverage (%) | collisions | resets |", "| --- | --- | --- | --- | --- | --- |"]
+    fig, ax = plt.subplots(figsize=(6, 4))
+    with open(RESULTS / f"rooms{args.tag}.csv", "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["algorithm", "columns", "seed", "qd_score", "coverage", "collisions", "resets"])
+        for alg, label in ALGORITHMS.items():
+            means, stds = [], []
+            for n in COLUMNS:
+                dirs = runs[f"{alg}-{n}"]
+                qd, cov, col, res = (final(dirs, k) for k in ("qd_score", "coverage", "collisions", "resets"))
+                for s in range(len(dirs)):
+                    writer.writerow([alg, n, s, qd[s], cov[s], col[s], res[s]])
+                lines.append(f"| {label} | {n} | {mean_std(qd)} | {mean_std(100 * cov)} | {mean_std(col)} | {mean_std(res)} |")
+                means.append(qd.mean())
+                stds.append(qd.std())
+            means, stds = np.array(means), np.array(stds)
+            ax.plot(COLUMNS, means, marker="o", label=label)
+            ax.fill_between(COLUMNS, means - stds, means + stds, alpha=0.2)
+    ax.set_xlabel("number of obstacles")
+    ax.set_ylabel("QD-score")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(RESULTS / f"rooms_qd_scores{args.tag}.png", dpi=120)
+    plt.close(fig)
+    (RESULTS / f"rooms{args.tag}.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+    fig, axes = plt.subplots(3, len(COLUMNS), figsize=(3 * len(COLUMNS), 9))
+    for j, n in enumerate(COLUMNS):
+        rows = metrics(runs[f"rf_qd-{n}"][0])
+        axes[0, j].plot([r["x"] for r in rows], [r["y"] for r in rows], lw=0.6)
+        axes[0, j].set_xlim(-2, 2)
+        axes[0, j].set_ylim(-2, 2)
+        axes[0, j].set_aspect("equal")
+        axes[0, j].set_title(f"{n} columns: RF-QD path")
+        for i, alg in ((1, "rf_qd"), (2, "da_qd")):
+            archive = np.load(runs[f"{alg}-{n}"][0] / "archive.npz")
+            filled = np.isfinite(archive["fitnesses"])
+            axes[i, j].scatter(*archive["descriptors"][filled].T, c=archive["fitnesses"][filled], s=4, vmin=-np.pi, vmax=0)
+            axes[i, j].set_xlim(-1.5, 1.5)
+            axes[i, j].set_ylim(-1.5, 1.5)
+            axes[i, j].set_aspect("equal")
+            axes[i, j].set_title(f"{ALGORITHMS[alg]} archive")
+    fig.tight_layout()
+    fig.savefig(RESULTS / f"rooms_examples{args.tag}.png", dpi=100)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
