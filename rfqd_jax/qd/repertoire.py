@@ -346,6 +346,30 @@ def add(
     return new, status
 
 
+def sample_cells(repertoire: Repertoire, key: PRNGKey, shape: tuple[int, ...]) -> Array:
+    """Indices of filled cells drawn uniformly, with replacement.
+
+    Args:
+        repertoire: the archive.
+        key: PRNG key.
+        shape: output shape.
+
+    Returns:
+        int32 cell indices of ``shape``, meaningless if the repertoire is empty.
+    """
+    # The r-th filled cell is the first whose running count of filled cells exceeds r
+    # (a binary search; far cheaper on CPU than compacting the filled cells with nonzero).
+    running = jnp.cumsum(is_filled(repertoire), dtype=jnp.int32)
+    draws = jax.random.randint(key, shape, 0, jnp.maximum(running[-1], 1))
+    cells = jnp.searchsorted(running, draws, side="right").astype(jnp.int32)
+    return jnp.minimum(cells, repertoire.num_cells - 1)
+
+
+def parents_or_nan(repertoire: Repertoire, cells: Array) -> Array:
+    """Genotypes of ``cells`` (..., ) -> (..., G); NaN everywhere if the repertoire is empty."""
+    return jnp.where(jnp.any(is_filled(repertoire)), repertoire.genotypes[cells], jnp.nan)
+
+
 @functools.partial(jax.jit, static_argnames="num")
 def sample_parents(repertoire: Repertoire, key: PRNGKey, num: int) -> Array:
     """Genotypes drawn uniformly, with replacement, from the filled cells.
@@ -359,12 +383,7 @@ def sample_parents(repertoire: Repertoire, key: PRNGKey, num: int) -> Array:
         (n, G) genotypes. If the repertoire is empty every row is NaN (which :func:`add`
         never accepts), so the caller must seed the archive first.
     """
-    filled = is_filled(repertoire)
-    count = jnp.sum(filled, dtype=jnp.int32)
-    filled_cells = jnp.nonzero(filled, size=repertoire.num_cells, fill_value=0)[0]
-    draws = jax.random.randint(key, (num,), 0, jnp.maximum(count, 1))
-    parents = repertoire.genotypes[filled_cells[draws]]
-    return jnp.where(count > 0, parents, jnp.nan)
+    return parents_or_nan(repertoire, sample_cells(repertoire, key, (num,)))
 
 
 @functools.partial(jax.jit, static_argnames="k")

@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 
 from rfqd_jax.config import VariationConfig
-from rfqd_jax.qd.repertoire import Repertoire, sample_parents
+from rfqd_jax.qd.repertoire import Repertoire, is_filled, sample_cells
 from rfqd_jax.types import Array, PRNGKey
 
 
@@ -47,5 +47,16 @@ def emit(key: PRNGKey, repertoire: Repertoire, batch_size: int, config: Variatio
         (B, G) offspring.
     """
     parents_key, noise_key = jax.random.split(key)
-    parents = sample_parents(repertoire, parents_key, 2 * batch_size)
-    return iso_line_dd(noise_key, parents[:batch_size], parents[batch_size:], config.iso_sigma, config.line_sigma)
+    cells = sample_cells(repertoire, parents_key, (2, batch_size))
+
+    def vary() -> Array:
+        # Two gathers, not one of 2B rows then slices: XLA:CPU fuses the former far better.
+        x, y = repertoire.genotypes[cells[0]], repertoire.genotypes[cells[1]]
+        return iso_line_dd(noise_key, x, y, config.iso_sigma, config.line_sigma)
+
+    def no_parents() -> Array:
+        return jnp.full((batch_size, repertoire.genotypes.shape[1]), jnp.nan, repertoire.genotypes.dtype)
+
+    # The cond also materialises the offspring: without it XLA fuses their computation
+    # (normal transform, gathers) into every consumer (scoring, checks, scatter) and redoes it.
+    return jax.lax.cond(jnp.any(is_filled(repertoire)), vary, no_parents)
