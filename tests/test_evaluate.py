@@ -38,3 +38,18 @@ def test_cli_writes_the_report_and_rejects_an_empty_dir(tmp_path):
     assert main([str(tmp_path), "--backend", "mujoco"]) == 0
     assert json.loads((tmp_path / "evaluation.json").read_text())["mujoco"]["coverage"] > 0
     assert main([str(tmp_path / "missing")]) == 2
+
+
+def test_video_of_the_fittest_elites(tmp_path):
+    from PIL import Image
+
+    _finished_run(tmp_path)
+    assert main([str(tmp_path), "--backend", "mujoco", "--video", "2"]) == 0
+    videos = sorted((tmp_path / "videos").glob("*.gif"))
+    assert len(videos) == 2
+    gif = Image.open(videos[0])
+    assert gif.n_frames == (50 + 300) // 4 + 1  # settle + gait control steps, every 4th
+    first, last = np.asarray(gif.convert("RGB")), None
+    gif.seek(gif.n_frames - 1)
+    last = np.asarray(gif.convert("RGB"))
+    assert first.std() > 5 and not np.array_equal(first, last)  # a real scene, and it moves

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import jax
@@ -87,8 +88,13 @@ class MujocoWorld:
                 hit = hit or bool(touching.any())
         return hit
 
-    def execute(self, params: Params) -> BehaviourResult:
-        """Settle at the neutral stance, then run the gait of ``params`` (36,)."""
+    def execute(
+        self, params: Params, observer: Callable[[mujoco.MjModel, mujoco.MjData], None] | None = None
+    ) -> BehaviourResult:
+        """Settle at the neutral stance, then run the gait of ``params`` (36,).
+
+        ``observer``, if given, is called after every control step (e.g. to render frames).
+        """
         backup = self.get_state()
         warnings_before = self._bad_warnings()
         actions = np.asarray(self._targets(jnp.asarray(params, jnp.float32)), np.float64)
@@ -96,12 +102,16 @@ class MujocoWorld:
         zero = np.zeros(self._model.nu)
         for _ in range(self._timing.settle_steps):
             hit |= self._control_step(zero)
+            if observer is not None:
+                observer(self._model, self._data)
         qpos = [self._data.qpos.copy()]
         qvel = [self._data.qvel.copy()]
         for ctrl in actions:
             hit |= self._control_step(ctrl)
             qpos.append(self._data.qpos.copy())
             qvel.append(self._data.qvel.copy())
+            if observer is not None:
+                observer(self._model, self._data)
         unstable = self._bad_warnings() > warnings_before
         qpos_arr, qvel_arr = np.asarray(qpos, np.float32), np.asarray(qvel, np.float32)
         if unstable:
