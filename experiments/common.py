@@ -65,6 +65,15 @@ def metrics(run_dir: Path) -> list[dict[str, Any]]:
     return read_metrics(run_dir)
 
 
+def run_arena(run_dir: Path) -> Any:
+    """The arena of a run, rebuilt from its config (same seed, same columns)."""
+    from rfqd_jax import arenas
+    from rfqd_jax.config import load_config
+
+    config = load_config(run_dir / "config.yaml")
+    return arenas.build_arena(config.arena, config.seed)
+
+
 def final(runs: Sequence[Path], key: str) -> np.ndarray:
     """(S,) the last value of ``key`` in each run."""
     return np.array([metrics(r)[-1][key] for r in runs], dtype=float)

@@ -20,7 +20,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from common import CONFIGS, RESULTS, arguments, final, mean_std, metrics, run_grid  # noqa: E402
+from common import CONFIGS, RESULTS, arguments, final, mean_std, metrics, run_arena, run_grid  # noqa: E402
+
+from rfqd_jax.plots import draw_trajectory  # noqa: E402
 
 COLUMNS = (0, 5, 10, 15)
 ALGORITHMS = {"rf_qd": "RF-QD", "da_qd": "DA-QD (collision resets)", "naive_da_qd": "naive DA-QD"}
@@ -59,12 +61,8 @@ def main() -> None:
 
     fig, axes = plt.subplots(3, len(COLUMNS), figsize=(3 * len(COLUMNS), 9))
     for j, n in enumerate(COLUMNS):
-        rows = metrics(runs[f"rf_qd-{n}"][0])
-        axes[0, j].plot([r["x"] for r in rows], [r["y"] for r in rows], lw=0.6)
-        axes[0, j].set_xlim(-2, 2)
-        axes[0, j].set_ylim(-2, 2)
-        axes[0, j].set_aspect("equal")
-        axes[0, j].set_title(f"{n} columns: RF-QD path")
+        rf_dir = runs[f"rf_qd-{n}"][0]
+        draw_trajectory(axes[0, j], metrics(rf_dir), run_arena(rf_dir), f"{n} columns: RF-QD path")
         for i, alg in ((1, "rf_qd"), (2, "da_qd")):
             archive = np.load(runs[f"{alg}-{n}"][0] / "archive.npz")
             filled = np.isfinite(archive["fitnesses"])

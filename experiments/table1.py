@@ -18,7 +18,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from common import CONFIGS, RESULTS, arguments, curve, final, mean_std, metrics, run_grid  # noqa: E402
+from common import CONFIGS, RESULTS, arguments, curve, final, mean_std, metrics, run_arena, run_grid  # noqa: E402
+
+from rfqd_jax.plots import draw_trajectory  # noqa: E402
 
 PAPER = {
     "vanilla_qd": ("54.0 ± 4.2", "908.0 ± 74.1", "n/a"),
@@ -53,20 +55,9 @@ def main() -> None:
     (RESULTS / f"table1{args.tag}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
-    fig, axes = plt.subplots(1, 3, figsize=(12, 4))
-    theta = np.linspace(0, 2 * np.pi, 200)
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4.5))
     for ax, (alg, dirs) in zip(axes, runs.items()):
-        rows = metrics(dirs[0])
-        ax.add_patch(plt.Rectangle((-4, -4), 8, 8, color="#f4c7c3", zorder=0))
-        ax.fill(2.0 * np.cos(theta), 2.0 * np.sin(theta), color="#cdebc5", zorder=1)
-        for mode, colour in (("random", "0.5"), ("candidate", "tab:orange"), ("variation", "tab:purple"), ("recovery", "tab:blue")):
-            seg = [r for r in rows if r["mode"] == mode]
-            for r in seg:
-                ax.plot([r["start_x"], r["x"]], [r["start_y"], r["y"]], color=colour, lw=0.6, zorder=2)
-        ax.set_title(f"{LABEL[alg]} (seed 0)")
-        ax.set_aspect("equal")
-        ax.set_xlim(-4, 4)
-        ax.set_ylim(-4, 4)
+        draw_trajectory(ax, metrics(dirs[0]), run_arena(dirs[0]), f"{LABEL[alg]} (seed 0)")
     fig.tight_layout()
     fig.savefig(RESULTS / f"fig_trajectory{args.tag}.png", dpi=120)
     plt.close(fig)

@@ -39,32 +39,37 @@ def archive_heatmap(repertoire: Repertoire, path: str | Path, title: str = "arch
     plt.close(fig)
 
 
-def trajectory(rows: Sequence[dict[str, Any]], arena: arenas.Arena, path: str | Path, title: str = "trajectory") -> None:
-    """The robot's end-of-behaviour positions in the world, over the safe (green) and unsafe (red) regions."""
+def draw_trajectory(ax: plt.Axes, rows: Sequence[dict[str, Any]], arena: arenas.Arena, title: str = "") -> None:
+    """Draw the robot's behaviours (start to end position, coloured by mode) over the arena.
+
+    The safe region is green, the unsafe set red; resets are black crosses.
+    """
     half = float(arena.half_extent)
     extent = half + 1.5
     grid = np.linspace(-extent, extent, 300)
     xx, yy = np.meshgrid(grid, grid)
     dist = np.asarray(arenas.signed_distance(arena, np.stack([xx, yy], -1).astype(np.float32)))
-    fig, ax = plt.subplots(figsize=(5, 5))
     ax.contourf(xx, yy, dist > 0, levels=[-0.5, 0.5, 1.5], colors=["#f4c7c3", "#cdebc5"])
     ax.contour(xx, yy, dist, levels=[0.0], colors="k", linewidths=0.8)
-    xs = np.array([[r["start_x"], r["x"]] for r in rows])
-    ys = np.array([[r["start_y"], r["y"]] for r in rows])
-    modes = [r["mode"] for r in rows]
     for mode, colour in (("random", "0.5"), ("variation", "tab:purple"), ("candidate", "tab:orange"), ("recovery", "tab:blue")):
-        idx = [i for i, m in enumerate(modes) if m == mode]
-        if idx:
-            ax.plot(xs[idx].T, ys[idx].T, color=colour, lw=0.8)
+        seg = [r for r in rows if r["mode"] == mode]
+        if seg:
+            ax.plot([[r["start_x"] for r in seg], [r["x"] for r in seg]], [[r["start_y"] for r in seg], [r["y"] for r in seg]], color=colour, lw=0.8)
             ax.plot([], [], color=colour, label=mode)
-    resets = [i for i, r in enumerate(rows) if r["reset"]]
+    resets = [r for r in rows if r["reset"]]
     if resets:
-        ax.scatter(xs[resets, 1], ys[resets, 1], marker="x", color="k", label="reset", zorder=3)
+        ax.scatter([r["x"] for r in resets], [r["y"] for r in resets], marker="x", color="k", label="reset", zorder=3)
     ax.set_aspect("equal")
     ax.set_xlim(-extent, extent)
     ax.set_ylim(-extent, extent)
     ax.legend(loc="upper right", fontsize=7)
     ax.set_title(title)
+
+
+def trajectory(rows: Sequence[dict[str, Any]], arena: arenas.Arena, path: str | Path, title: str = "trajectory") -> None:
+    """:func:`draw_trajectory` of one run, saved to ``path`` (paper Fig. 3 style)."""
+    fig, ax = plt.subplots(figsize=(5, 5))
+    draw_trajectory(ax, rows, arena, title)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
