@@ -4,9 +4,17 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from rfqd_jax.config import ModelConfig
 from rfqd_jax.model.ensemble import EnsembleDense, GaussianEnsemble, ensemble_from_config
+
+
+@pytest.fixture(autouse=True)
+def full_precision():
+    """Float32 matmuls even where the default is lower (TF32 on GPUs): the tests compare values."""
+    with jax.default_matmul_precision("highest"):
+        yield
 
 
 def softplus(x):

@@ -5,6 +5,7 @@ import itertools
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from rfqd_jax import task
 from rfqd_jax.config import ControllerConfig, ModelConfig
@@ -12,6 +13,14 @@ from rfqd_jax.controller import target_trajectory
 from rfqd_jax.model.imagination import imagine, mean_pose, pairwise_disagreement
 from rfqd_jax.model.normalizer import Normalizer
 from rfqd_jax.model.training import init_model_state
+
+
+@pytest.fixture(autouse=True)
+def full_precision():
+    """Float32 matmuls even where the default is lower (TF32 on GPUs): the tests compare values."""
+    with jax.default_matmul_precision("highest"):
+        yield
+
 
 CTRL = ControllerConfig()
 DT = 0.01

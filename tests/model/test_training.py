@@ -20,6 +20,14 @@ from rfqd_jax.model.training import (
     train_epoch,
 )
 
+
+@pytest.fixture(autouse=True)
+def full_precision():
+    """Float32 matmuls even where the default is lower (TF32 on GPUs): the tests compare values."""
+    with jax.default_matmul_precision("highest"):
+        yield
+
+
 # one small config and one buffer capacity for most tests, so they share compilations
 SMALL = ModelConfig(ensemble_size=2, hidden_sizes=(32,), batch_size=32, steps_per_epoch=20, max_epochs=50, patience=2)
 CAPACITY = 512
