@@ -200,7 +200,10 @@ def sweep(quick: bool) -> list[tuple[int, int, int]]:
 
 
 def print_table(rows: list[dict[str, Any]], training: dict[str, Any], peak: dict[str, Any]) -> None:
-    header = f"{'batch':>6} {'n':>3} {'K':>4} {'E':>2} {'prec':>8} {'gen/s':>9} {'bare gen/s':>10} {'ratio':>6} {'TFLOP/s':>8} {'bare':>6}"
+    header = (
+        f"{'batch':>6} {'n':>3} {'K':>4} {'E':>2} {'prec':>8} {'gen/s':>9} {'bare gen/s':>10} {'ratio':>6} "
+        f"{'TFLOP/s':>8} {'bare':>6}"
+    )
     print(header)
     print("-" * len(header))
     for r in rows:

@@ -34,7 +34,8 @@ def test_ensemble_dense_equals_independent_dense_layers():
         dense = nn.Dense(d_out)
         ref = dense.apply({"params": {"kernel": p["kernel"][m], "bias": p["bias"][m]}}, x[m])
         np.testing.assert_allclose(out[m], ref, rtol=1e-5, atol=1e-5)
-        np.testing.assert_allclose(out[m], np.asarray(x[m]) @ np.asarray(p["kernel"][m]) + np.asarray(p["bias"][m]), rtol=1e-5, atol=1e-5)
+        by_hand = np.asarray(x[m]) @ np.asarray(p["kernel"][m]) + np.asarray(p["bias"][m])
+        np.testing.assert_allclose(out[m], by_hand, rtol=1e-5, atol=1e-5)
     # members are initialised independently
     assert not np.allclose(p["kernel"][0], p["kernel"][1])
 

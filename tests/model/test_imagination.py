@@ -86,7 +86,8 @@ def test_disagreement_zero_for_identical_members_and_pair_mean_for_three():
     pred = imagine(identical, random_params(2), jnp.zeros(46), config, CTRL, DT, 20)
     np.testing.assert_array_equal(pred.disagreement, np.zeros(2))
     np.testing.assert_array_equal(pred.member_final_pose[:, 0], pred.member_final_pose[:, 2])
-    pred = imagine(constant_model(config, z, np.zeros(49), np.ones(49)), random_params(2), jnp.zeros(46), config, CTRL, DT, 20)
+    distinct = constant_model(config, z, np.zeros(49), np.ones(49))
+    pred = imagine(distinct, random_params(2), jnp.zeros(46), config, CTRL, DT, 20)
     pairs = [np.linalg.norm(z[i] - z[j]) for i, j in itertools.combinations(range(3), 2)]
     np.testing.assert_allclose(pred.disagreement, np.full(2, np.mean(pairs)), rtol=1e-5)
     ordered = [np.linalg.norm(z[i] - z[j]) for i in range(3) for j in range(3) if i != j]
@@ -111,8 +112,13 @@ def test_matches_hand_rolled_per_member_rollout():
     state = init_model_state(jax.random.key(3), config)
     state = state.replace(
         params=jax.tree.map(lambda a: a + 0.05 * jax.random.normal(jax.random.key(4), a.shape), state.params),
-        input_normalizer=Normalizer(mean=jnp.asarray(rng.normal(size=82), jnp.float32), std=jnp.asarray(rng.uniform(0.5, 2, 82), jnp.float32)),
-        target_normalizer=Normalizer(mean=jnp.asarray(0.05 * rng.normal(size=49), jnp.float32), std=jnp.asarray(rng.uniform(0.05, 0.2, 49), jnp.float32)),
+        input_normalizer=Normalizer(
+            mean=jnp.asarray(rng.normal(size=82), jnp.float32), std=jnp.asarray(rng.uniform(0.5, 2, 82), jnp.float32)
+        ),
+        target_normalizer=Normalizer(
+            mean=jnp.asarray(0.05 * rng.normal(size=49), jnp.float32),
+            std=jnp.asarray(rng.uniform(0.05, 0.2, 49), jnp.float32),
+        ),
     )
     params = random_params(2, seed=5)
     start = rng.normal(size=46).astype(np.float32)
@@ -140,7 +146,8 @@ def test_non_finite_prediction_is_invalid_and_precision_argument():
     config = ModelConfig(ensemble_size=2, hidden_sizes=(8,), model_step=10)
     z = np.zeros((2, 49))
     z[1, 7] = np.nan
-    pred = imagine(constant_model(config, z, np.zeros(49), np.ones(49)), random_params(4), jnp.zeros(46), config, CTRL, DT, 30)
+    broken = constant_model(config, z, np.zeros(49), np.ones(49))
+    pred = imagine(broken, random_params(4), jnp.zeros(46), config, CTRL, DT, 30)
     assert not bool(pred.valid.any())
     state = init_model_state(jax.random.key(1), config)
     default = imagine(state, random_params(4), jnp.zeros(46), config, CTRL, DT, 30)

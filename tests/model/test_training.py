@@ -63,7 +63,8 @@ def linear_problem(num: int, seed: int = 0):
 def test_gaussian_nll_known_values():
     sigma = 2.0
     expected = 0.5 * (1.0 / sigma) ** 2 + math.log(sigma) + 0.5 * math.log(2 * math.pi)
-    np.testing.assert_allclose(gaussian_nll(jnp.float32(0.0), jnp.log(jnp.float32(sigma)), jnp.float32(1.0)), expected, rtol=1e-6)
+    got = gaussian_nll(jnp.float32(0.0), jnp.log(jnp.float32(sigma)), jnp.float32(1.0))
+    np.testing.assert_allclose(got, expected, rtol=1e-6)
     # equals -log of the normal density at several points
     x = np.array([-3.0, 0.2, 5.0], np.float32)
     pdf = np.exp(-0.5 * ((x - 1.0) / 0.5) ** 2) / (0.5 * np.sqrt(2 * np.pi))
@@ -145,12 +146,15 @@ def test_early_stopping_on_unlearnable_targets_keeps_best_state():
     for epoch in range(report.epochs - config.patience + 1, report.epochs + 1):
         assert min(mse[:epoch]) - mse[epoch] <= config.min_improvement * min(mse[:epoch])
     assert report.best_loss == min(report.holdout_mse)
-    np.testing.assert_allclose(evaluate(state, buffer, holdout_mask(buffer, 0.1), config)["mse"], report.best_loss, rtol=1e-6)
+    kept = evaluate(state, buffer, holdout_mask(buffer, 0.1), config)["mse"]
+    np.testing.assert_allclose(kept, report.best_loss, rtol=1e-6)
 
 
 def test_no_holdout_falls_back_to_training_set_and_empty_buffer_raises():
     x, y, _ = linear_problem(100, seed=5)
-    config = ModelConfig(ensemble_size=2, hidden_sizes=(16,), batch_size=16, steps_per_epoch=2, max_epochs=2, holdout_fraction=0.0)
+    config = ModelConfig(
+        ensemble_size=2, hidden_sizes=(16,), batch_size=16, steps_per_epoch=2, max_epochs=2, holdout_fraction=0.0
+    )
     _, report = train(init_model_state(jax.random.key(0), config), synthetic_buffer(x, y, 128), jax.random.key(1), config)
     assert report.stopping_set == "train" and report.num_holdout == 0 and report.num_train == 100
     with pytest.raises(ValueError, match="no training transition"):
@@ -172,7 +176,8 @@ def test_no_recompilation_as_the_buffer_fills():
 def test_model_state_checkpoint_round_trip(tmp_path):
     x, y, _ = linear_problem(200, seed=7)
     buffer = synthetic_buffer(x, y)
-    state, _ = train_epoch(fit_normalizers(init_model_state(jax.random.key(0), SMALL), buffer), buffer, jax.random.key(1), SMALL)
+    state = fit_normalizers(init_model_state(jax.random.key(0), SMALL), buffer)
+    state, _ = train_epoch(state, buffer, jax.random.key(1), SMALL)
     checkpointer = ocp.StandardCheckpointer()
     checkpointer.save(tmp_path / "model", state)
     checkpointer.wait_until_finished()
