@@ -7,9 +7,9 @@ region and on 50 genotypes with every gene in [0.5, 1].
 
 Measured on the 2-core CPU (2026-12-13, seed below): held-out mean final-displacement error
 0.47 of the rms displacement spread (0.52 on an H100 with jax 0.11.2; training seed 2 gave
-0.65 on the CPU; predicting the training mean
-gives 0.90, linear or 20-nearest-neighbour regression on the genotype 0.88-0.92); median
-disagreement 1.5 in distribution against 5.5 out of it.
+0.65 on the CPU; predicting the training mean gives 0.90, linear or 20-nearest-neighbour
+regression on the genotype 0.88-0.92); median disagreement 1.5 in distribution against 5.5
+out of it.
 """
 
 import jax
