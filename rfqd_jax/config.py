@@ -115,12 +115,33 @@ class ModelConfig:
 
 @dataclass(frozen=True)
 class ImaginationConfig:
-    """QD in imagination: generations until `num_added` solutions were added, or the cap."""
+    """QD in imagination: generations until `num_added` solutions were added, or the cap.
+
+    ``emitter`` picks the optimiser (paper section "Effect of objectives in imagination"):
+    ``iso_line_dd`` (the default) draws ``batch_size`` Iso+LineDD offspring per generation;
+    the ``cma_*`` emitters are CMA-ME emitters (:mod:`rfqd_jax.qd.cma_emitter`) that draw
+    ``cma_emitters * cma_population`` samples per generation (``batch_size`` unused) and
+    maximise the model disagreement, minimise it, or go along a random direction in
+    descriptor space. ``cma_emitters`` defaults to 4 so that 4 x 50 matches the 200
+    offspring of the Iso+LineDD default; ``cma_sigma0`` must be in (0, 1].
+    """
 
     batch_size: int = _rng(1, 1_000_000, 200)
     num_added: int = _rng(1, 1_000_000, 100)
     max_generations: int = _rng(1, 100_000, 40)
     candidate_capacity: int = _rng(1, 1_000_000, 512)
+    emitter: Literal["iso_line_dd", "cma_max_disagreement", "cma_min_disagreement", "cma_random_direction"] = (
+        "iso_line_dd"
+    )
+    cma_sigma0: float = _rng(0.0, 1.0, 0.01)
+    cma_population: int = _rng(2, 100_000, 50)
+    cma_emitters: int = _rng(1, 1024, 4)
+
+    def _validate(self, prefix: str) -> None:
+        """Reject the open end of the ``cma_sigma0`` range, which ``range`` metadata cannot express."""
+        if self.cma_sigma0 <= 0.0:
+            key = f"{prefix}.cma_sigma0" if prefix else "cma_sigma0"
+            raise ConfigError(f"{key}: {self.cma_sigma0!r} is out of range; allowed: (0.0, 1.0]")
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,105 @@
+"""QD in imagination with CMA-ME emitters: the objective steers the candidates' disagreement."""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rfqd_jax.algorithms.candidates import candidates_from_imagination
+from rfqd_jax.algorithms.imagined_qd import ImaginationSetup, emitter_objective, imagined_repertoire, predict
+from rfqd_jax.config import load_config
+from rfqd_jax.model.imagination import Prediction
+from rfqd_jax.model.training import ModelState, init_model_state
+from rfqd_jax.qd import cma_emitter as cma
+from rfqd_jax.qd.repertoire import Repertoire, add, grid_repertoire, repertoire_from_config
+
+SMALL = [
+    "model.hidden_sizes=[32, 32]",
+    "model.model_step=30",
+    "repertoire.resolution=[20, 20]",
+    "imagination.num_added=100000",  # never reached: every run takes max_generations
+    "imagination.max_generations=30",
+    "imagination.cma_emitters=2",
+]
+START = jnp.zeros(46)
+
+
+@functools.cache
+def setup(emitter: str) -> ImaginationSetup:
+    return ImaginationSetup.from_config(load_config(overrides=SMALL + [f"imagination.emitter={emitter}"]))
+
+
+def world(seed: int) -> tuple[Repertoire, ModelState]:
+    """A randomly initialised 4-member ensemble and a real archive of 100 random genotypes it scored."""
+    config = load_config(overrides=SMALL)
+    model_state = init_model_state(jax.random.key(10 + seed), config.model)
+    extras = {"disagreement": jnp.zeros(()), "local_end_pose": jnp.zeros((3,))}
+    real = repertoire_from_config(config.repertoire, 36, config.task.descriptor_bound, 0, extras)
+    genotypes = jax.random.uniform(jax.random.key(20 + seed), (100, 36))
+    pred = predict(model_state, genotypes, START, setup("iso_line_dd"))
+    extras = {"disagreement": pred.disagreement, "local_end_pose": pred.final_pose}
+    real, _ = add(real, genotypes, pred.descriptor, pred.fitness, extras, pred.valid)
+    return real, model_state
+
+
+def candidate_disagreement(emitter: str, key: jax.Array, real: Repertoire, model_state: ModelState) -> np.ndarray:
+    imagined, _, generations = imagined_repertoire(key, real, model_state, START, setup(emitter))
+    assert int(generations) == 30
+    candidates = candidates_from_imagination(imagined, real, 512)
+    return np.asarray(candidates.disagreement)[np.asarray(candidates.mask)]
+
+
+def test_max_disagreement_emitters_find_more_disagreement_than_min_ones() -> None:
+    real, model_state = world(0)
+    key = jax.random.key(3)
+    high = candidate_disagreement("cma_max_disagreement", key, real, model_state)
+    low = candidate_disagreement("cma_min_disagreement", key, real, model_state)
+    archive = np.asarray(real.extras["disagreement"])[np.isfinite(np.asarray(real.fitnesses))]
+    # Measured: candidates 3.46 (max) vs 2.27 (min); real elites 2.02 +- 0.39.
+    assert len(high) > 50 and len(low) > 30
+    assert high.mean() > low.mean() + 0.8
+    assert high.mean() > archive.mean() + 2 * archive.std()
+
+
+def test_cma_imagination_compiles_once_and_depends_only_on_its_inputs() -> None:
+    real, model_state = world(0)
+    other_real, other_model = world(1)
+    first = candidate_disagreement("cma_max_disagreement", jax.random.key(5), real, model_state)
+    compiled = imagined_repertoire._cache_size()
+    second = candidate_disagreement("cma_max_disagreement", jax.random.key(6), other_real, other_model)
+    again = candidate_disagreement("cma_max_disagreement", jax.random.key(5), real, model_state)
+    assert imagined_repertoire._cache_size() == compiled
+    assert not np.array_equal(first, second)
+    np.testing.assert_array_equal(first, again)
+
+
+def test_emitter_objectives() -> None:
+    rep = grid_repertoire((2, 2), 36, -1.0, 1.0)
+    rep, _ = add(rep, jnp.full((1, 36), 0.5), jnp.array([[0.3, -0.2]]), jnp.zeros(1))
+    hp = cma.cma_hyperparameters(36, 3, 0.01)
+    states = jax.vmap(cma.init, in_axes=(0, None, None))(jax.random.split(jax.random.key(0), 2), rep, hp)
+    descriptor = jnp.array([[0.3, -0.2], [1.3, -0.2], [0.3, 0.8], [0.0, 0.0], [1.0, 1.0], [-1.0, 0.5]])
+    pred = Prediction(
+        final_pose=jnp.zeros((6, 3)),
+        member_final_pose=jnp.zeros((6, 4, 3)),
+        descriptor=descriptor,
+        fitness=jnp.zeros(6),
+        disagreement=jnp.array([1.0, 2.0, jnp.nan, 4.0, 5.0, 6.0]),
+        valid=jnp.array([True, True, True, True, False, True]),
+    )
+    d = np.asarray(states.direction)
+    # Emitter 0 drew samples 0-2, emitter 1 samples 3-5; both started at the elite (0.3, -0.2).
+    displacement = np.asarray(descriptor).reshape(2, 3, 2) - np.array([0.3, -0.2])
+    projection = np.einsum("ebd,ed->eb", displacement, d)
+    projection[1, 1] = -np.inf  # not valid
+    np.testing.assert_allclose(np.asarray(emitter_objective("cma_random_direction", states, pred)), projection, atol=1e-6)
+    inf = np.inf
+    np.testing.assert_array_equal(
+        np.asarray(emitter_objective("cma_max_disagreement", states, pred)), [[1, 2, -inf], [4, -inf, 6]]
+    )
+    np.testing.assert_array_equal(
+        np.asarray(emitter_objective("cma_min_disagreement", states, pred)), [[-1, -2, -inf], [-4, -inf, -6]]
+    )
