@@ -107,7 +107,7 @@ def transitions(trajectory: Trajectory, model_step: int) -> tuple[Array, Array]:
     return inputs.astype(jnp.float32), targets.astype(jnp.float32)
 
 
-@partial(jax.jit, static_argnames="model_step")
+@partial(jax.jit, static_argnames="model_step", donate_argnums=0)
 def add_trajectories(buffer: ReplayBuffer, trajectories: Trajectory, model_step: int) -> ReplayBuffer:
     """Add the transitions of M trajectories (leading axis M on every field).
 
@@ -151,7 +151,7 @@ def add_trajectories(buffer: ReplayBuffer, trajectories: Trajectory, model_step:
     )
 
 
-@partial(jax.jit, static_argnames="model_step")
+@partial(jax.jit, static_argnames="model_step", donate_argnums=0)
 def add_trajectory(buffer: ReplayBuffer, trajectory: Trajectory, model_step: int) -> ReplayBuffer:
     """Add the ``T // n`` transitions of one trajectory (no leading axis); see :func:`add_trajectories`."""
     return add_trajectories(buffer, jax.tree.map(lambda x: x[None], trajectory), model_step)
