@@ -107,13 +107,18 @@ def _uniform_slot(key: PRNGKey, mask: Array) -> Array:
 
 
 @jax.jit
-def _record_start_state(arrays: LoopArrays, result: BehaviourResult) -> LoopArrays:
-    """Add the gait-start state of an execution to the running mean (finite ones only)."""
-    finite = jnp.all(jnp.isfinite(result.trajectory.states[0]))
-    return arrays.replace(
-        start_state_sum=arrays.start_state_sum + jnp.where(finite, result.trajectory.states[0], 0.0),
-        start_state_count=arrays.start_state_count + finite.astype(jnp.int32),
-    )
+def _record_start_state(total: Array, count: Array, result: BehaviourResult) -> tuple[Array, Array]:
+    """Add the gait-start state (46,) of an execution to the running sum (finite ones only).
+
+    Takes the two small arrays, not the whole :class:`LoopArrays`: a jitted function that
+    returned the replay buffer would copy it on every call.
+    """
+    start = result.trajectory.states[0]
+    finite = jnp.all(jnp.isfinite(start))
+    return total + jnp.where(finite, start, 0.0), count + finite.astype(jnp.int32)
+
+
+_signed_distance = jax.jit(arenas.signed_distance)
 
 
 @jax.jit
@@ -187,7 +192,7 @@ class Runner:
             return jax.random.uniform(keys[0], (NUM_PARAMS,)), jnp.zeros(()), "random", True
         if algorithm == "vanilla_qd":
             return ask(keys[0], self.arrays.real, cfg.variation)[0], jnp.zeros(()), "variation", True
-        if algorithm == "rf_qd" and not bool(arenas.inside_safe(self.arena, pose[:2])):
+        if algorithm == "rf_qd" and not float(_signed_distance(self.arena, pose[:2])) > 0.0:
             return self._recovery(pose)
         if not bool(jnp.any(self.arrays.candidates.mask)):
             self._refill(keys[1])
@@ -221,8 +226,11 @@ class Runner:
         pose = self.world.pose
         params, disagreement, mode, archivable = self._choose(pose, keys)
         result = self.world.execute(params)
-        self.arrays = _record_start_state(self.arrays, result).replace(
-            buffer=add_trajectory(self.arrays.buffer, result.trajectory, cfg.model.model_step)
+        total, count = _record_start_state(self.arrays.start_state_sum, self.arrays.start_state_count, result)
+        self.arrays = self.arrays.replace(
+            start_state_sum=total,
+            start_state_count=count,
+            buffer=add_trajectory(self.arrays.buffer, result.trajectory, cfg.model.model_step),
         )
         status = AddStatus.NOT_ADDED
         if archivable:
@@ -236,7 +244,7 @@ class Runner:
         c.collisions += int(result.collided)
         c.discarded_nan += int(result.nan)
         c.invalid += int(~result.valid)
-        end_distance = float(arenas.signed_distance(self.arena, result.end_pose[:2]))
+        end_distance = float(_signed_distance(self.arena, result.end_pose[:2]))
         c.steps_outside += int(end_distance <= 0.0)
         reset = needs_reset(self.reset_rule, end_distance, cfg.arena.reset_margin, bool(result.collided))
         if reset:

@@ -20,6 +20,7 @@ from rfqd_jax.world.scene import Scene
 from rfqd_jax.world.timing import BehaviourTiming
 
 _STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+_pose_from_qpos = jax.jit(pose_from_qpos)
 # MuJoCo's own instability alarms: it silently resets (qacc) or zeroes (ctrl) bad values.
 _BAD_WARNINGS = tuple(
     int(w)
@@ -54,7 +55,7 @@ class MujocoWorld:
     @property
     def pose(self) -> Array:
         """World pose (3,) of the torso."""
-        return pose_from_qpos(jnp.asarray(self._data.qpos, jnp.float32))
+        return _pose_from_qpos(jnp.asarray(self._data.qpos, jnp.float32))
 
     def reset(self) -> None:
         """Back to the model's initial pose at the origin, at rest."""

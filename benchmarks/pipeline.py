@@ -1,0 +1,87 @@
+"""Time per real evaluation of a whole RF-QD run, split into world, selection, imagination, training.
+
+    python benchmarks/pipeline.py --budget 300 --out benchmarks/results/pipeline_cpu.json model.hidden_sizes=[64,64] model.model_step=10
+    python benchmarks/pipeline.py --config experiments/configs/table1.yaml --budget 10000 --out benchmarks/results/pipeline_gpu.json
+
+The run is a normal :class:`rfqd_jax.algorithms.loop.Runner`; the timers wrap its world,
+its refill (QD in imagination), its retraining and the selection policy, each timed to
+completion (``block_until_ready``). "other" is the rest of a step (archive insertion,
+replay buffer, counters). Compilation falls in the first calls; it is reported apart by
+also timing a second, warm window of the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import time
+from collections import defaultdict
+
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
+
+import jax  # noqa: E402
+
+from rfqd_jax.algorithms import loop  # noqa: E402
+from rfqd_jax.algorithms.loop import Runner  # noqa: E402
+from rfqd_jax.config import load_config  # noqa: E402
+
+
+def _timed(totals: dict[str, float], name: str, fn):
+    def wrapper(*args, **kwargs):
+        start = time.perf_counter()
+        out = jax.block_until_ready(fn(*args, **kwargs))
+        totals[name] += time.perf_counter() - start
+        return out
+
+    return wrapper
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--config", default=None)
+    parser.add_argument("--budget", type=int, default=300)
+    parser.add_argument("--warm-from", type=int, default=None, help="evaluation after which the warm window starts (default: half)")
+    parser.add_argument("--out", default=None)
+    parser.add_argument("overrides", nargs="*")
+    args = parser.parse_args()
+    config = load_config(args.config, list(args.overrides) + [f"loop.budget={args.budget}", "loop.algorithm=rf_qd"])
+    runner = Runner(config)
+    totals: dict[str, float] = defaultdict(float)
+    runner.world.execute = _timed(totals, "world", runner.world.execute)
+    runner._refill = _timed(totals, "imagination", runner._refill)
+    runner._retrain = _timed(totals, "training", runner._retrain)
+    loop.select = _timed(totals, "selection", loop.select)
+    warm_from = args.warm_from if args.warm_from is not None else args.budget // 2
+    windows = {}
+    start, snapshot = time.perf_counter(), None
+    while not runner.done:
+        if runner.counters.evaluations == warm_from:
+            snapshot = (time.perf_counter(), dict(totals))
+        runner.step()
+    end = time.perf_counter()
+    windows["whole"] = (end - start, dict(totals), args.budget)
+    if snapshot is not None:
+        windows["warm"] = (end - snapshot[0], {k: totals[k] - snapshot[1].get(k, 0.0) for k in totals}, args.budget - warm_from)
+    print(f"{'window':<6} {'evals':>6} {'s/eval':>8} {'world':>8} {'select':>8} {'imagine':>8} {'train':>8} {'other':>8}  (ms per evaluation)")
+    report = {}
+    for name, (wall, parts, evals) in windows.items():
+        per = {k: 1e3 * v / evals for k, v in parts.items()}
+        per["other"] = 1e3 * wall / evals - sum(per.values())
+        report[name] = {"evaluations": evals, "wall_s": wall, "ms_per_evaluation": per}
+        print(
+            f"{name:<6} {evals:>6} {wall / evals:>8.3f} {per.get('world', 0):>8.1f} {per.get('selection', 0):>8.2f} "
+            f"{per.get('imagination', 0):>8.1f} {per.get('training', 0):>8.1f} {per['other']:>8.1f}"
+        )
+    report["counters"] = runner.counters.as_dict()
+    if args.out:
+        meta = {"date": datetime.date.today().isoformat(), "machine": platform.platform(), "device": str(jax.devices()[0]),
+                "jax": jax.__version__, "overrides": args.overrides, "config": args.config}
+        with open(args.out, "w") as fh:
+            json.dump({"meta": meta, **report}, fh, indent=2)
+
+
+if __name__ == "__main__":
+    main()
