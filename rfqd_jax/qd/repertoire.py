@@ -71,7 +71,9 @@ class Repertoire(struct.PyTreeNode):
         return self.fitnesses.shape[0]
 
 
-def _bounds(lower: float | Sequence[float], upper: float | Sequence[float], dim: int) -> tuple[tuple[float, ...], tuple[float, ...]]:
+def _bounds(
+    lower: float | Sequence[float], upper: float | Sequence[float], dim: int
+) -> tuple[tuple[float, ...], tuple[float, ...]]:
     lo = tuple(float(v) for v in np.broadcast_to(np.asarray(lower, dtype=np.float64), (dim,)))
     hi = tuple(float(v) for v in np.broadcast_to(np.asarray(upper, dtype=np.float64), (dim,)))
     if any(not (math.isfinite(a) and math.isfinite(b) and a < b) for a, b in zip(lo, hi)):

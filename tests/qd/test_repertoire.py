@@ -162,7 +162,9 @@ def test_add_does_not_depend_on_batch_order_for_distinct_fitnesses(cells, fits, 
     descriptors = _CENTRES[np.asarray(cells)]
     fits = np.float32(fits) / 100
     ids = np.arange(_BATCH, dtype=np.int32)
-    out_a, status_a = add(rep, jnp.asarray(genotypes), jnp.asarray(descriptors), jnp.asarray(fits), {"id": jnp.asarray(ids)})
+    out_a, status_a = add(
+        rep, jnp.asarray(genotypes), jnp.asarray(descriptors), jnp.asarray(fits), {"id": jnp.asarray(ids)}
+    )
     p = np.asarray(permutation)
     out_b, status_b = add(
         rep, jnp.asarray(genotypes[p]), jnp.asarray(descriptors[p]), jnp.asarray(fits[p]), {"id": jnp.asarray(ids[p])}
@@ -224,7 +226,8 @@ def test_novelty_matches_brute_force(num_entries: int, k: int) -> None:
     rep = grid_repertoire((10, 10), 1, -1.5, 1.5)
     descriptors = rng.uniform(-1.5, 1.5, size=(num_entries, 2)).astype(np.float32)
     if num_entries:
-        rep, _ = add(rep, jnp.zeros((num_entries, 1)), jnp.asarray(descriptors), jnp.asarray(rng.normal(size=num_entries), jnp.float32))
+        fitnesses = jnp.asarray(rng.normal(size=num_entries), jnp.float32)
+        rep, _ = add(rep, jnp.zeros((num_entries, 1)), jnp.asarray(descriptors), fitnesses)
     stored = np.asarray(rep.descriptors)[np.asarray(is_filled(rep))]
     queries = rng.uniform(-2.0, 2.0, size=(7, 2)).astype(np.float32)
     queries[0] = stored[0] if len(stored) else queries[0]
@@ -260,7 +263,8 @@ def test_cvt_is_a_lloyd_fixed_point_approximately() -> None:
 def test_repertoire_from_config_builds_both_kinds() -> None:
     grid = repertoire_from_config(RepertoireConfig(), genotype_dim=36)
     assert grid.kind == "grid" and grid.genotypes.shape == (2500, 36) and grid.lower == (-1.5, -1.5)
-    cvt = repertoire_from_config(RepertoireConfig(kind="cvt", num_centroids=30, cvt_samples=600), 36, descriptor_bound=2.0)
+    config = RepertoireConfig(kind="cvt", num_centroids=30, cvt_samples=600)
+    cvt = repertoire_from_config(config, 36, descriptor_bound=2.0)
     assert cvt.kind == "cvt" and cvt.centroids.shape == (30, 2) and cvt.upper == (2.0, 2.0)
     assert bool(jnp.all(jnp.abs(cvt.centroids) <= 2.0))
     assert int(num_filled(grid)) == 0
@@ -270,4 +274,5 @@ def test_cvt_out_of_bounds_uses_clipped_descriptor() -> None:
     rep = cvt_repertoire(20, 500, 1, seed=0)
     far = jnp.array([[100.0, 0.3], [-7.0, -7.0]])
     clipped = jnp.array([[1.5, 0.3], [-1.5, -1.5]])
-    np.testing.assert_array_equal(np.asarray(cell_index(rep, far)), np.asarray(nearest_centroid(clipped, rep.centroids)))
+    expected = nearest_centroid(clipped, rep.centroids)
+    np.testing.assert_array_equal(np.asarray(cell_index(rep, far)), np.asarray(expected))
