@@ -90,6 +90,8 @@ def _insert(
 def step(state: MapElitesState, key: PRNGKey, scoring_fn: ScoringFn) -> tuple[MapElitesState, Array]:
     """One generation: jitted emission, ``scoring_fn`` called as given, jitted insertion.
 
+    Traced inside :func:`fused_step` and :func:`run`, the same code becomes one function.
+
     Returns:
         The new state and the (B,) int8 add status of the offspring.
     """
@@ -98,24 +100,19 @@ def step(state: MapElitesState, key: PRNGKey, scoring_fn: ScoringFn) -> tuple[Ma
     return _insert(state, offspring, descriptors, fitnesses, valid, extras)
 
 
-def _generation(state: MapElitesState, key: PRNGKey, scoring_fn: ScoringFn) -> tuple[MapElitesState, Array]:
-    offspring = emit(key, state.repertoire, state.batch_size, state.variation)
-    descriptors, fitnesses, valid, extras = scoring_fn(offspring)
-    repertoire, status = add(state.repertoire, offspring, descriptors, fitnesses, extras, valid)
-    return state.replace(repertoire=repertoire, generation=state.generation + 1), status
+@functools.partial(jax.jit, static_argnames="scoring_fn")
+def fused_step(state: MapElitesState, key: PRNGKey, scoring_fn: ScoringFn) -> tuple[MapElitesState, Array]:
+    """One generation (emit + score + add) as a single jitted function.
 
+    Args:
+        state: the run state.
+        key: PRNG key.
+        scoring_fn: pure-JAX scoring function (static: compiled once per function object).
 
-fused_step = jax.jit(_generation, static_argnames="scoring_fn")
-fused_step.__doc__ = """One generation (emit + score + add) as a single jitted function.
-
-Args:
-    state: the run state.
-    key: PRNG key.
-    scoring_fn: pure-JAX scoring function (static: compiled once per function object).
-
-Returns:
-    The new state and the (B,) int8 add status of the offspring.
-"""
+    Returns:
+        The new state and the (B,) int8 add status of the offspring.
+    """
+    return step(state, key, scoring_fn)
 
 
 @functools.partial(jax.jit, static_argnames=("scoring_fn", "num_generations"))
@@ -135,7 +132,7 @@ def run(
     """
 
     def body(carry: MapElitesState, gen_key: PRNGKey) -> tuple[MapElitesState, GenerationLog]:
-        carry, status = _generation(carry, gen_key, scoring_fn)
+        carry, status = step(carry, gen_key, scoring_fn)
         log = GenerationLog(
             stats=archive_stats(carry.repertoire),
             num_new=jnp.sum(status == AddStatus.NEW, dtype=jnp.int32),
