@@ -101,7 +101,7 @@ class ModelConfig:
 
     ensemble_size: int = _rng(2, 64, 4)
     hidden_sizes: tuple[int, ...] = (500, 500)
-    model_step: int = _rng(1, 100, 1)
+    model_step: int = _rng(1, 100, 5)
     learning_rate: float = _rng(1e-7, 1.0, 1e-3)
     weight_decay: float = _rng(0.0, 1.0, 1e-5)
     batch_size: int = _rng(1, 100_000, 512)

@@ -15,7 +15,7 @@ loop:
 model:
   ensemble_size: 4
   hidden_sizes: [500, 500]
-  model_step: 1
+  model_step: 5  # chosen by benchmarks/model_step.py (benchmarks/README.md)
 imagination:
   batch_size: 200
   num_added: 100

@@ -14,7 +14,7 @@ loop:
   run_dir: runs/quickstart
 model:
   hidden_sizes: [128, 128]
-  model_step: 10
+  model_step: 5
   max_epochs: 30
   replay_capacity: 20000
 imagination:
