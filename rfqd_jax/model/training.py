@@ -231,8 +231,10 @@ def train(
     hold-out set is empty, the training transitions serve as stopping set.
 
     Raises:
-        ValueError: the buffer holds no training transition.
+        ValueError: the buffer holds no training transition, or transitions of another model step.
     """
+    if buffer.model_step != config.model_step:
+        raise ValueError(f"the buffer holds transitions of {buffer.model_step} control steps, the model expects {config.model_step}")
     start = time.perf_counter()
     model_state = fit_normalizers(model_state, buffer, std_floor)
     num_train, num_holdout = (int(c) for c in split_counts(buffer, config.holdout_fraction))

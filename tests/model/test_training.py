@@ -29,7 +29,7 @@ def full_precision():
 
 
 # one small config and one buffer capacity for most tests, so they share compilations
-SMALL = ModelConfig(ensemble_size=2, hidden_sizes=(32,), batch_size=32, steps_per_epoch=20, max_epochs=50, patience=2)
+SMALL = ModelConfig(ensemble_size=2, model_step=1, hidden_sizes=(32,), batch_size=32, steps_per_epoch=20, max_epochs=50, patience=2)
 CAPACITY = 512
 
 
@@ -78,7 +78,7 @@ def test_gaussian_nll_known_values():
 def test_learns_linear_dynamics_and_recovers_it():
     x, y, sample = linear_problem(3000)
     buffer = synthetic_buffer(x, y, 4096)
-    config = ModelConfig(ensemble_size=2, hidden_sizes=(64, 64), batch_size=128, steps_per_epoch=50, max_epochs=40)
+    config = ModelConfig(ensemble_size=2, model_step=1, hidden_sizes=(64, 64), batch_size=128, steps_per_epoch=50, max_epochs=40)
     state, report = train(init_model_state(jax.random.key(0), config), buffer, jax.random.key(1), config)
     assert report.stopping_set == "holdout" and report.num_holdout == int(holdout_mask(buffer, 0.1).sum())
     assert report.num_train + report.num_holdout == 3000
@@ -153,7 +153,7 @@ def test_early_stopping_on_unlearnable_targets_keeps_best_state():
 def test_no_holdout_falls_back_to_training_set_and_empty_buffer_raises():
     x, y, _ = linear_problem(100, seed=5)
     config = ModelConfig(
-        ensemble_size=2, hidden_sizes=(16,), batch_size=16, steps_per_epoch=2, max_epochs=2, holdout_fraction=0.0
+        ensemble_size=2, model_step=1, hidden_sizes=(16,), batch_size=16, steps_per_epoch=2, max_epochs=2, holdout_fraction=0.0
     )
     _, report = train(init_model_state(jax.random.key(0), config), synthetic_buffer(x, y, 128), jax.random.key(1), config)
     assert report.stopping_set == "train" and report.num_holdout == 0 and report.num_train == 100
