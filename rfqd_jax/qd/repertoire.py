@@ -156,7 +156,10 @@ def nearest_centroid(points: Array, centroids: Array) -> Array:
         (N,) int32 indices; ties go to the lowest index.
     """
     # ||p||^2 is the same for every centroid of a row, so argmin(||c||^2 - 2 p.c) suffices.
-    scores = jnp.sum(centroids * centroids, axis=-1)[None, :] - 2.0 * (points @ centroids.T)
+    # Full float32 precision: GPUs default to TF32 matmuls, whose 10-bit mantissa picks wrong
+    # neighbours (seen on an H100: k-means then left duplicate centroids).
+    cross = jnp.matmul(points, centroids.T, precision=jax.lax.Precision.HIGHEST)
+    scores = jnp.sum(centroids * centroids, axis=-1)[None, :] - 2.0 * cross
     return jnp.argmin(scores, axis=-1).astype(jnp.int32)
 
 
