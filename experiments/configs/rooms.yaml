@@ -7,6 +7,8 @@ arena:
   room_size: 4.0
   column_radius: 0.15
   column_clearance: 0.4
+  # safety margin: distances are measured from the torso centre, the feet reach ~0.28 m from it
+  beta: 0.3
 loop:
   budget: 10000
   random_init: 100

@@ -3,8 +3,9 @@
 One real evaluation per :meth:`Runner.step`, in plain Python calling jitted pieces:
 
 * ``rf_qd``: candidates from QD in imagination, behaviour selection policy (safety
-  constraint + prioritisation) while inside the safe region, recovery policy over the real
-  archive while outside it. When no candidate passes the constraint (the paper is silent),
+  constraint + prioritisation) while epsilon(s) > 0 (farther than ``arena.beta`` from the
+  unsafe set), recovery policy over the real archive otherwise. ``beta`` is the robot's
+  margin: the signed distance is measured from the torso centre, while legs reach ~0.28 m. When no candidate passes the constraint (the paper is silent),
   ``selection.fallback`` decides: ``safest`` executes the candidate of highest predicted
   epsilon, ``recovery`` runs the recovery policy instead; both are counted as fallbacks;
 * ``da_qd``: a uniformly random imagined candidate, emulated resets (circle: 0.5 m outside;
@@ -192,7 +193,7 @@ class Runner:
             return jax.random.uniform(keys[0], (NUM_PARAMS,)), jnp.zeros(()), "random", True
         if algorithm == "vanilla_qd":
             return ask(keys[0], self.arrays.real, cfg.variation)[0], jnp.zeros(()), "variation", True
-        if algorithm == "rf_qd" and not float(_signed_distance(self.arena, pose[:2])) > 0.0:
+        if algorithm == "rf_qd" and not float(_signed_distance(self.arena, pose[:2])) > cfg.arena.beta:
             return self._recovery(pose)
         if not bool(jnp.any(self.arrays.candidates.mask)):
             self._refill(keys[1])
