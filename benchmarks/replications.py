@@ -1,0 +1,152 @@
+"""Replications as a batch axis: wall time of E evaluations for S seeds stepped together.
+
+Each case is one process running :class:`~rfqd_jax.algorithms.replications.BatchedRunner`
+(RF-QD, MJX world, small model) for S seeds: a warm-up that compiles every path (random
+init, first training, refill, selection, retraining, a reset), then E timed evaluations
+(each one real behaviour per seed, retrains and refills included). The table gives the
+ratio time(S) / time(1): S for a machine that gains nothing from batching, near 1 where
+the batch is free. ``sequential`` is the plain ``Runner`` on the MJX world for reference.
+Every case runs in its own subprocess with a timeout.
+
+    python benchmarks/replications.py --out benchmarks/results/replications_cpu.json
+    python benchmarks/replications.py --evaluations 40 --out benchmarks/results/replications_gpu.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
+
+OVERRIDES = [
+    "world.backend=mjx",
+    "model.hidden_sizes=[32, 32]",
+    "model.model_step=10",
+    "model.max_epochs=4",
+    "model.replay_capacity=4000",
+    "imagination.batch_size=64",
+    "imagination.num_added=8",
+    "imagination.max_generations=4",
+    "imagination.candidate_capacity=16",
+    "loop.algorithm=rf_qd",
+    "loop.random_init=4",
+    "loop.retrain_every=5",
+]
+"""The benchmark's config: the MJX world, a small model, short refills, frequent retrains."""
+
+
+def _totals(runner: object) -> tuple[int, int]:
+    """Retrainings and refills (summed over seeds) so far of a ``Runner`` or ``BatchedRunner``."""
+    counters = runner.counters if isinstance(runner.counters, list) else [runner.counters]
+    return counters[0].retrains, sum(c.refills for c in counters)
+
+
+def _run_case(case: str, num_seeds: int, warmup: int, evaluations: int) -> dict:
+    import jax
+    import numpy as np
+
+    from rfqd_jax.algorithms.loop import Runner
+    from rfqd_jax.algorithms.replications import BatchedRunner
+    from rfqd_jax.config import load_config
+
+    config = load_config(overrides=OVERRIDES)
+    start = time.perf_counter()
+    if case == "sequential":
+        runner = Runner(config)
+    else:
+        runner = BatchedRunner(config, list(range(num_seeds)))
+        runner.world.reset(np.zeros(num_seeds, bool))  # compiles the per-seed reset
+    for _ in range(warmup):
+        runner.step()
+    warmup_s = time.perf_counter() - start
+    retrains, refills = _totals(runner)
+    start = time.perf_counter()
+    for _ in range(evaluations):
+        runner.step()
+    seconds = time.perf_counter() - start
+    return {
+        "case": case,
+        "seeds": num_seeds,
+        "evaluations": evaluations,
+        "seconds": seconds,
+        "ms_per_evaluation": 1e3 * seconds / evaluations,
+        "retrains": _totals(runner)[0] - retrains,
+        "refills": _totals(runner)[1] - refills,
+        "warmup_s": warmup_s,
+        "device": str(jax.devices()[0]),
+    }
+
+
+def _subprocess(case: str, seeds: int, args: argparse.Namespace) -> dict:
+    cmd = [
+        sys.executable, __file__, "--case", case, "--num-seeds", str(seeds),
+        "--warmup", str(args.warmup), "--evaluations", str(args.evaluations),
+    ]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=args.timeout)
+    except subprocess.TimeoutExpired:
+        return {"case": case, "seeds": seeds, "error": f"timeout after {args.timeout} s"}
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
+    return json.loads(lines[-1]) if lines else {"case": case, "seeds": seeds, "error": proc.stderr[-500:]}
+
+
+def _print_table(rows: list[dict]) -> None:
+    base = next((r["seconds"] for r in rows if r["case"] == "batched" and r["seeds"] == 1 and "error" not in r), None)
+    header = ("case", "seeds", "ms/evaluation", "time(S)/time(1)", "retrains", "refills", "warm-up s")
+    print(f"{header[0]:<11} " + " ".join(f"{h:>{w}}" for h, w in zip(header[1:], (5, 14, 16, 9, 8, 10))))
+    for r in rows:
+        if "error" in r:
+            print(f"{r['case']:<11} {r['seeds']:>5} failed: {r['error'][-80:]}")
+            continue
+        ratio = f"{r['seconds'] / base:.2f}" if base else "-"
+        print(
+            f"{r['case']:<11} {r['seeds']:>5} {r['ms_per_evaluation']:>14.1f} {ratio:>16} "
+            f"{r['retrains']:>9} {r['refills']:>8} {r['warmup_s']:>10.1f}"
+        )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 4, 10], help="numbers of seeds S")
+    parser.add_argument("--evaluations", type=int, default=10, help="timed evaluations E")
+    parser.add_argument("--warmup", type=int, default=10, help="evaluations before timing (compiles every path)")
+    parser.add_argument("--no-sequential", action="store_true", help="skip the sequential Runner reference")
+    parser.add_argument("--timeout", type=float, default=1200.0, help="seconds per case")
+    parser.add_argument("--out", default=None, help="JSON output path")
+    parser.add_argument("--case", default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--num-seeds", type=int, default=1, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.case:
+        print(json.dumps(_run_case(args.case, args.num_seeds, args.warmup, args.evaluations)))
+        return
+    cases = ([] if args.no_sequential else [("sequential", 1)]) + [("batched", s) for s in args.seeds]
+    rows = []
+    for case, seeds in cases:
+        rows.append(_subprocess(case, seeds, args))
+        print(json.dumps(rows[-1]), flush=True)
+    _print_table(rows)
+    if args.out:
+        import jax
+
+        meta = {
+            "date": datetime.date.today().isoformat(),
+            "machine": platform.platform(),
+            "cpu_count": os.cpu_count(),
+            "jax": jax.__version__,
+            "python": platform.python_version(),
+            "overrides": OVERRIDES,
+            "warmup": args.warmup,
+        }
+        with open(args.out, "w") as fh:
+            json.dump({"meta": meta, "rows": rows}, fh, indent=2)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,200 @@
+"""Replications as a batch axis: a batched run of S seeds equals S sequential runs."""
+
+import math
+from dataclasses import replace
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rfqd_jax.algorithms.loop import Runner
+from rfqd_jax.algorithms.replications import BatchedRunner, MjxSeedWorlds, MujocoSeedWorlds, stack_trees, train_seeds
+from rfqd_jax.config import ArenaConfig, Config, ControllerConfig, ModelConfig, WorldConfig, load_config
+from rfqd_jax.model.replay_buffer import init_buffer
+from rfqd_jax.model.training import init_model_state, train
+from rfqd_jax.world.scene import build_scene
+from tests.helpers import tripod_params
+from tests.test_checkpoint import TINY
+
+SEEDS = [0, 1]
+EVALUATIONS = 30
+# A small circle: robots leave it, so RF-QD recovers and the baselines are reset.
+SMALL_CIRCLE = ["arena.radius=0.4", "arena.reset_margin=0.15"]
+# Predictions of the model: vmapped Adam steps round differently from unbatched ones in the
+# last bit, and Adam's normalised steps carry those bits up; everything else is exact.
+MODEL_FIELDS = {"disagreement": 5e-3}
+BACKEND_TOLERANCE_M = 0.01
+
+_TRACES = {"count": 0}
+
+
+def _count_traces(event: str, duration: float, **kwargs) -> None:
+    if event == "/jax/core/compile/jaxpr_trace_duration":
+        _TRACES["count"] += 1
+
+
+jax.monitoring.register_event_duration_secs_listener(_count_traces)
+
+
+def _config(algorithm: str, *extra: str) -> Config:
+    return load_config(overrides=TINY + SMALL_CIRCLE + [f"loop.algorithm={algorithm}", *extra])
+
+
+def _sequential(config: Config, seed: int) -> tuple[list[dict], Runner]:
+    runner = Runner(replace(config, seed=seed))
+    return [runner.step() for _ in range(EVALUATIONS)], runner
+
+
+def _assert_same_rows(batched: list[list[dict]], sequential: list[list[dict]]) -> None:
+    """Row by row: every field equal, model predictions within MODEL_FIELDS' relative tolerance."""
+    for evaluation, rows in enumerate(batched):
+        for s, row in enumerate(rows):
+            row = dict(row)
+            assert row.pop("seed") == SEEDS[s]
+            expected = sequential[s][evaluation]
+            assert row.keys() == expected.keys()
+            for key, value in expected.items():
+                if key in MODEL_FIELDS:
+                    assert math.isclose(row[key], value, rel_tol=MODEL_FIELDS[key]), (evaluation, s, key)
+                else:
+                    assert row[key] == value, (evaluation, s, key, row[key], value)
+
+
+def _assert_same_archives(batched: BatchedRunner, runners: list[Runner]) -> None:
+    for s, runner in enumerate(runners):
+        for field in ("genotypes", "fitnesses", "descriptors"):
+            expected = np.asarray(getattr(runner.arrays.real, field))
+            np.testing.assert_array_equal(np.asarray(getattr(batched.arrays.real, field)[s]), expected)
+
+
+def test_rf_qd_batched_equals_sequential_runs():
+    config = _config("rf_qd", "arena.beta=0.1")  # recovery starts 0.1 m before the unsafe set
+    sequential, runners = zip(*(_sequential(config, s) for s in SEEDS))
+    batched = BatchedRunner(config, SEEDS)
+    rows = [batched.step() for _ in range(EVALUATIONS)]
+    _assert_same_rows(rows, list(sequential))
+    _assert_same_archives(batched, list(runners))
+    # the run exercised the per-seed masks: seeds in different modes at one evaluation, a
+    # refill needed by one seed only, fallbacks and recoveries
+    assert any(r[0]["mode"] != r[1]["mode"] for r in rows)
+    refills = np.diff(np.array([[row["refills"] for row in r] for r in rows]), axis=0)
+    assert any(step[0] != step[1] for step in refills)
+    last = rows[-1]
+    assert all(r["recovery_steps"] > 0 and r["fallbacks"] > 0 for r in last)
+    assert all(r["retrains"] == 4 for r in last)
+    reports = [runner.last_train_report for runner in runners]
+    assert [(r.epochs, r.best_epoch, r.num_train) for r in batched.last_train_reports] == [
+        (r.epochs, r.best_epoch, r.num_train) for r in reports
+    ]
+
+
+def test_vanilla_qd_batched_equals_sequential_runs_bit_for_bit():
+    config = _config("vanilla_qd")
+    sequential, runners = zip(*(_sequential(config, s) for s in SEEDS))
+    batched = BatchedRunner(config, SEEDS)
+    rows = [batched.step() for _ in range(EVALUATIONS)]
+    for evaluation, per_seed in enumerate(rows):
+        without_seed = [{k: v for k, v in r.items() if k != "seed"} for r in per_seed]
+        assert without_seed == [seq[evaluation] for seq in sequential]
+    _assert_same_archives(batched, list(runners))
+    assert all(r["resets"] > 0 for r in rows[-1])  # each seed was reset, on its own
+
+
+def test_no_recompilation_after_warm_up():
+    runner = BatchedRunner(_config("rf_qd"), SEEDS)
+    for _ in range(16):  # random steps, a first training, refills, selections, a retrain
+        runner.step()
+    before = _TRACES["count"]
+    refills = sum(c.refills for c in runner.counters)
+    retrains = runner.counters[0].retrains
+    for _ in range(EVALUATIONS - 16):
+        runner.step()
+    assert runner.counters[0].retrains > retrains  # the window holds retraining ...
+    assert sum(c.refills for c in runner.counters) > refills  # ... and a refill
+    assert _TRACES["count"] == before
+
+
+def _synthetic_buffer(num: int, first_index: int, seed: int, learnable: bool):
+    """A buffer of ``num`` (64,) -> (49,) transitions with insertion indices from ``first_index``."""
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=(num, 64))
+    y = x @ rng.normal(size=(64, 49)) / 8.0 if learnable else rng.normal(size=(num, 49))
+    buffer = init_buffer(256, 1)
+    return buffer.replace(
+        inputs=buffer.inputs.at[:num].set(jnp.asarray(x, jnp.float32)),
+        targets=buffer.targets.at[:num].set(jnp.asarray(y, jnp.float32)),
+        valid=buffer.valid.at[:num].set(True),
+        insertion_index=buffer.insertion_index.at[:num].set(first_index + jnp.arange(num, dtype=jnp.int32)),
+        count=jnp.int32(first_index + num),
+    )
+
+
+def test_train_seeds_stops_each_seed_like_train():
+    """Seeds that stop at different epochs, one without a hold-out set: each as ``train`` alone."""
+    config = ModelConfig(
+        ensemble_size=2, hidden_sizes=(32,), model_step=1, batch_size=32, steps_per_epoch=5, max_epochs=12, patience=2
+    )
+    buffers = [
+        _synthetic_buffer(200, 0, seed=0, learnable=True),  # improves for long
+        _synthetic_buffer(200, 0, seed=1, learnable=False),  # pure noise: stops early
+        _synthetic_buffer(4, 1, seed=2, learnable=True),  # indices 1-4 hash outside the 10% hold-out
+    ]
+    states = [init_model_state(jax.random.key(s), config) for s in range(3)]
+    keys = [jax.random.key(10 + s) for s in range(3)]
+    best, reports = train_seeds(stack_trees(states), stack_trees(buffers), jnp.stack(keys), config)
+    expected = [train(m, b, k, config) for m, b, k in zip(states, buffers, keys)]
+    assert len({r.epochs for r in reports}) > 1
+    assert [r.stopping_set for r in reports] == ["holdout", "holdout", "train"]
+    for s, (state, report) in enumerate(expected):
+        got = reports[s]
+        assert (got.epochs, got.best_epoch, got.num_train, got.num_holdout) == (
+            report.epochs, report.best_epoch, report.num_train, report.num_holdout
+        )
+        np.testing.assert_allclose(got.holdout_mse, report.holdout_mse, rtol=1e-5)
+        np.testing.assert_allclose(got.train_nll, report.train_nll, rtol=1e-5)
+        for a, b in zip(jax.tree_util.tree_leaves(state.params), jax.tree_util.tree_leaves(best.params)):
+            np.testing.assert_allclose(np.asarray(b[s]), np.asarray(a), atol=1e-4)
+
+
+def test_train_seeds_refuses_a_buffer_without_training_data():
+    config = ModelConfig(
+        ensemble_size=2, hidden_sizes=(8,), model_step=1, batch_size=8, steps_per_epoch=1, max_epochs=1
+    )
+    buffers = [_synthetic_buffer(20, 0, seed=0, learnable=True), init_buffer(256, 1)]
+    states = stack_trees([init_model_state(jax.random.key(s), config) for s in range(2)])
+    with pytest.raises(ValueError, match="seed index 1 holds no training transition"):
+        train_seeds(states, stack_trees(buffers), jnp.stack([jax.random.key(0), jax.random.key(1)]), config)
+
+
+def test_seeds_must_be_distinct():
+    with pytest.raises(ValueError, match="distinct"):
+        BatchedRunner(_config("rf_qd"), [3, 3])
+
+
+@pytest.mark.slow
+def test_mjx_seed_worlds_have_their_own_scene_data_and_resets():
+    """Per-seed column layouts in one vmapped MJX call agree with C; a reset touches one seed only."""
+    world, arena = WorldConfig(), ArenaConfig(kind="room")
+    scenes = [build_scene(world, arena, np.array(c)) for c in ([[0.45, 0.0]], [[-1.0, 1.0]])]
+    mjx_worlds = MjxSeedWorlds(scenes, world, ControllerConfig())
+    c_worlds = MujocoSeedWorlds(scenes, world, ControllerConfig())
+    params = jnp.asarray(np.stack([tripod_params()] * 2))
+    result, expected = mjx_worlds.execute(params), c_worlds.execute(params)
+    assert np.asarray(result.collided).tolist() == [True, False]  # only seed 0 has a column ahead
+    assert np.asarray(expected.collided).tolist() == [True, False]
+    np.testing.assert_allclose(np.asarray(result.descriptor), np.asarray(expected.descriptor), atol=BACKEND_TOLERANCE_M)
+    walked = np.asarray(mjx_worlds.poses())
+    for worlds in (mjx_worlds, c_worlds):
+        worlds.reset(np.array([True, False]))
+    poses = np.asarray(mjx_worlds.poses())
+    np.testing.assert_allclose(poses[0], np.asarray(c_worlds.poses())[0], atol=1e-6)
+    np.testing.assert_array_equal(poses[1], walked[1])
+    # the runner drives the same kind of world (room, one seeded column per seed) step by step
+    mjx_room = ["world.backend=mjx", "arena.kind=room", "arena.num_columns=1"]
+    mjx_room += ["loop.algorithm=vanilla_qd", "loop.random_init=2"]
+    runner = BatchedRunner(load_config(overrides=TINY + mjx_room), SEEDS)
+    assert not np.array_equal(np.asarray(runner.arena.column_centres[0]), np.asarray(runner.arena.column_centres[1]))
+    rows = [runner.step() for _ in range(3)]
+    assert [r["mode"] for r in rows[-1]] == ["variation", "variation"]
+    assert all(np.isfinite(r["x"]) and r["evaluation"] == 3 for r in rows[-1])
