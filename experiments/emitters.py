@@ -1,0 +1,76 @@
+"""fig:emitter_results (paper section 5.4): objectives in imagination x prioritisation.
+
+Emitters in imagination: Iso+LineDD (objective-agnostic), CMA-ES emitters maximising or
+minimising model disagreement, and a random direction in descriptor space; each with the
+prioritisations novelty, high disagreement and low disagreement.
+
+    python experiments/emitters.py
+    python experiments/emitters.py --budget 300 --seeds 2 --tag _cpu300 model.hidden_sizes=[64,64] model.model_step=10
+
+Writes ``results/emitters{tag}.csv``, ``.md`` and ``emitters{tag}.png`` (per prioritisation:
+disagreement of the selected behaviours, archive size over evaluations, recovery steps).
+"""
+
+from __future__ import annotations
+
+import csv
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from common import CONFIGS, RESULTS, arguments, curve, final, mean_std, run_grid  # noqa: E402
+
+EMITTERS = ("iso_line_dd", "cma_max_disagreement", "cma_min_disagreement", "cma_random_direction")
+PRIORITIES = {"novelty": (0.0, 1.0), "high_disagreement": (1.0, 0.0), "low_disagreement": (-1.0, 0.0)}  # (disagreement, novelty)
+
+
+def main() -> None:
+    args = arguments(__doc__.split("\n\n")[0], default_budget=10_000)
+    variants = {
+        f"{e}-{p}": [f"imagination.emitter={e}", f"selection.disagreement_weight={w[0]}", f"selection.novelty_weight={w[1]}"]
+        for e in EMITTERS
+        for p, w in PRIORITIES.items()
+    }
+    runs = run_grid(CONFIGS / "emitters.yaml", variants, args)
+    fig, axes = plt.subplots(3, len(PRIORITIES), figsize=(4 * len(PRIORITIES), 9), squeeze=False)
+    lines = ["| emitter | prioritisation | archive size | recovery steps | mean selected disagreement |", "| --- | --- | --- | --- | --- |"]
+    with open(RESULTS / f"emitters{args.tag}.csv", "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["emitter", "priority", "seed", "num_filled", "recovery_steps", "mean_disagreement"])
+        for j, priority in enumerate(PRIORITIES):
+            for i, emitter in enumerate(EMITTERS):
+                dirs = runs[f"{emitter}-{priority}"]
+                ev, dis = curve(dirs, "disagreement")
+                _, size = curve(dirs, "num_filled")
+                # only steps that executed an imagined candidate carry a (positive) predicted disagreement
+                mean_dis = np.array([row[row > 0].mean() if np.any(row > 0) else 0.0 for row in dis])
+                rec = final(dirs, "recovery_steps")
+                for s in range(len(dirs)):
+                    writer.writerow([emitter, priority, s, size[s, -1], rec[s], mean_dis[s]])
+                lines.append(f"| {emitter} | {priority} | {mean_std(size[:, -1])} | {mean_std(rec)} | {mean_std(mean_dis)} |")
+                colour = f"C{i}"
+                window = max(1, len(ev) // 50)
+                smooth = np.array([np.convolve(np.where(r > 0, r, np.nan), np.ones(window) / window, mode="same") for r in dis])
+                q1, med, q3 = np.nanpercentile(smooth, [25, 50, 75], axis=0)
+                axes[0, j].plot(ev, med, color=colour, label=emitter)
+                axes[0, j].fill_between(ev, q1, q3, color=colour, alpha=0.2)
+                axes[1, j].plot(ev, np.median(size, axis=0), color=colour)
+                axes[2, j].boxplot(rec, positions=[i], widths=0.6)
+            axes[0, j].set_title(priority)
+            axes[0, j].set_ylabel("disagreement of selected")
+            axes[1, j].set_ylabel("archive size")
+            axes[1, j].set_xlabel("real evaluations")
+            axes[2, j].set_xticks(range(len(EMITTERS)), [e.replace("cma_", "") for e in EMITTERS], rotation=20, fontsize=7)
+            axes[2, j].set_ylabel("recovery steps")
+    axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(RESULTS / f"emitters{args.tag}.png", dpi=110)
+    (RESULTS / f"emitters{args.tag}.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
