@@ -15,15 +15,14 @@ Every case runs in its own subprocess with a timeout.
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
-import platform
-import subprocess
 import sys
 import time
 
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
+
+from harness import run_case, write_results  # noqa: E402
 
 OVERRIDES = [
     "world.backend=mjx",
@@ -89,13 +88,7 @@ def _subprocess(case: str, seeds: int, args: argparse.Namespace) -> dict:
         sys.executable, __file__, "--case", case, "--num-seeds", str(seeds),
         "--warmup", str(args.warmup), "--evaluations", str(args.evaluations),
     ]
-    try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=args.timeout)
-    except subprocess.TimeoutExpired:
-        return {"case": case, "seeds": seeds, "error": f"timeout after {args.timeout} s"}
-    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
-    return json.loads(lines[-1]) if lines else {"case": case, "seeds": seeds, "error": proc.stderr[-500:]}
-
+    return run_case(cmd, args.timeout, {"case": case, "seeds": seeds})
 
 def _print_table(rows: list[dict]) -> None:
     base = next((r["seconds"] for r in rows if r["case"] == "batched" and r["seeds"] == 1 and "error" not in r), None)
@@ -133,20 +126,7 @@ def main() -> None:
         print(json.dumps(rows[-1]), flush=True)
     _print_table(rows)
     if args.out:
-        import jax
-
-        meta = {
-            "date": datetime.date.today().isoformat(),
-            "machine": platform.platform(),
-            "cpu_count": os.cpu_count(),
-            "jax": jax.__version__,
-            "python": platform.python_version(),
-            "overrides": OVERRIDES,
-            "warmup": args.warmup,
-        }
-        with open(args.out, "w") as fh:
-            json.dump({"meta": meta, "rows": rows}, fh, indent=2)
-
+        write_results(args.out, rows, overrides=OVERRIDES, warmup=args.warmup)
 
 if __name__ == "__main__":
     main()

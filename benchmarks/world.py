@@ -11,15 +11,14 @@ default 0.5 s + 3 s at sim_dt 0.005 = 700 physics steps). Prints a table, writes
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
-import platform
-import subprocess
 import sys
 import time
 
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
+
+from harness import run_case, write_results  # noqa: E402
 
 
 def _run_case(case: str, batch: int, repeats: int) -> dict:
@@ -95,12 +94,7 @@ def main() -> None:
     rows = []
     for case, batch in cases:
         cmd = [sys.executable, __file__, "--case", case, "--batch", str(batch), "--repeats", str(args.repeats)]
-        try:
-            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=args.timeout)
-            line = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
-            rows.append(json.loads(line[-1]) if line else {"case": case, "robots": batch, "error": proc.stderr[-500:]})
-        except subprocess.TimeoutExpired:
-            rows.append({"case": case, "robots": batch, "error": f"timeout after {args.timeout} s"})
+        rows.append(run_case(cmd, args.timeout, {"case": case, "robots": batch}))
     print(f"{'case':<12} {'robots':>7} {'env-steps/s':>12} {'ms/behaviour':>13} {'compile s':>10}")
     for r in rows:
         if "error" in r:
@@ -108,18 +102,7 @@ def main() -> None:
         else:
             print(f"{r['case']:<12} {r['robots']:>7} {r['env_steps_per_s']:>12,.0f} {r['ms_per_behaviour']:>13.2f} {r['compile_s']:>10.1f}")
     if args.out:
-        import jax
-
-        meta = {
-            "date": datetime.date.today().isoformat(),
-            "machine": platform.platform(),
-            "cpu_count": os.cpu_count(),
-            "jax": jax.__version__,
-            "python": platform.python_version(),
-        }
-        with open(args.out, "w") as fh:
-            json.dump({"meta": meta, "rows": rows}, fh, indent=2)
-
+        write_results(args.out, rows)
 
 if __name__ == "__main__":
     main()

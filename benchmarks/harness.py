@@ -1,0 +1,37 @@
+"""What the benchmark scripts share: one case per subprocess with a timeout, machine metadata, JSON."""
+
+from __future__ import annotations
+
+import datetime
+import json
+import os
+import platform
+import subprocess
+from typing import Any
+
+
+def run_case(cmd: list[str], timeout: float, label: dict[str, Any]) -> dict[str, Any]:
+    """Run ``cmd`` (a script printing one JSON line) with a timeout; a failure becomes ``label`` + ``error``."""
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return {**label, "error": f"timeout after {timeout} s"}
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
+    return json.loads(lines[-1]) if lines else {**label, "error": proc.stderr[-500:]}
+
+
+def write_results(path: str, rows: list[dict[str, Any]], **extra: Any) -> None:
+    """``{"meta": machine, versions, date and extra, "rows": rows}`` as JSON at ``path``."""
+    import jax
+
+    meta = {
+        "date": datetime.date.today().isoformat(),
+        "machine": platform.platform(),
+        "cpu_count": os.cpu_count(),
+        "device": str(jax.devices()[0]),
+        "jax": jax.__version__,
+        "python": platform.python_version(),
+        **extra,
+    }
+    with open(path, "w") as fh:
+        json.dump({"meta": meta, "rows": rows}, fh, indent=2)
