@@ -224,10 +224,14 @@ def cvt_repertoire(
     if num_samples < num_centroids:
         raise ValueError(f"cvt needs at least as many samples as centroids, got {num_samples} < {num_centroids}")
     lo, hi = _bounds(lower, upper, len(lower))
-    samples = jax.random.uniform(
-        jax.random.key(seed), (num_samples, len(lo)), minval=jnp.asarray(lo), maxval=jnp.asarray(hi)
-    )
-    centroids = jax.jit(kmeans_centroids, static_argnums=(1, 2))(samples, num_centroids, iterations)
+    # On the host CPU: GPU scatter-adds (segment_sum) are not deterministic, and the same seed
+    # must give the same cells on every machine.
+    with jax.default_device(jax.devices("cpu")[0]):
+        samples = jax.random.uniform(
+            jax.random.key(seed), (num_samples, len(lo)), minval=jnp.asarray(lo), maxval=jnp.asarray(hi)
+        )
+        centroids = np.asarray(jax.jit(kmeans_centroids, static_argnums=(1, 2))(samples, num_centroids, iterations))
+    centroids = jnp.asarray(centroids)
     return _empty(centroids, genotype_dim, extras, kind="cvt", resolution=(), lower=lo, upper=hi)
 
 
