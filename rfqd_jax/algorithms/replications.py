@@ -23,11 +23,8 @@ depends on a seed's own state is decided per seed with masks, never with a Pytho
 * resets: only the seeds whose reset rule fires are put back (C backend: that world's
   ``reset``; MJX: that seed's data replaced by its reset data).
 
-Worlds (``config.world.backend``): ``mjx`` executes the S behaviours as one vmapped call of
-:func:`~rfqd_jax.world.mjx_world.execute_behaviour` from per-seed ``mjx.Data`` (the point
-on an accelerator); ``mujoco`` holds S :class:`MujocoWorld` and loops over them in Python
-(the faster one on a CPU). Each seed has its own arena (column layouts are seeded), hence
-its own scene.
+Worlds: :mod:`rfqd_jax.world.seed_worlds` (MuJoCo C or MJX, one robot per seed); training:
+:mod:`rfqd_jax.model.seed_training`; pytree helpers: :mod:`rfqd_jax.seed_axis`.
 
 Equivalence (MuJoCo C backend, ``tests/algorithms/test_replications.py``): seed ``s`` of a
 batched run is ``Runner(replace(config, seed=s))``. Vanilla-QD rows are equal bit for bit.
@@ -41,16 +38,14 @@ sequential run of the same seed once a decision lies within that rounding.
 
 from __future__ import annotations
 
-import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from functools import partial
-from typing import Any, Protocol, TypeVar
+from typing import Any
 
 import flax.struct
 import jax
 import jax.numpy as jnp
 import numpy as np
-from mujoco import mjx
 
 from rfqd_jax import arenas
 from rfqd_jax.algorithms.candidates import CandidateBuffer, candidates_from_imagination, rescored, take
@@ -66,306 +61,26 @@ from rfqd_jax.algorithms.loop import (
     init_arrays,
 )
 from rfqd_jax.algorithms.resets import needs_reset, reset_rule
-from rfqd_jax.config import Config, ControllerConfig, ModelConfig, VariationConfig, WorldConfig
+from rfqd_jax.config import Config, VariationConfig
 from rfqd_jax.controller import NUM_PARAMS
-from rfqd_jax.model.replay_buffer import ReplayBuffer, add_trajectory, holdout_mask, input_dim, train_mask
-from rfqd_jax.model.training import ModelState, TrainReport, evaluate, fit_normalizers, split_counts, train_epoch
+from rfqd_jax.model.replay_buffer import add_trajectory
+from rfqd_jax.model.seed_training import train_seeds
+from rfqd_jax.model.training import TrainReport
 from rfqd_jax.qd.map_elites import ask
 from rfqd_jax.qd.repertoire import AddStatus, is_filled, novelty
+from rfqd_jax.seed_axis import stack_trees, tree_where, where_seeds
 from rfqd_jax.selection.policy import CandidateView, SelectionParams, select
 from rfqd_jax.selection.recovery import recover
-from rfqd_jax.state import pose_from_qpos
 from rfqd_jax.types import Array, PRNGKey
 from rfqd_jax.world.base import BehaviourResult
-from rfqd_jax.world.mjx_world import _MjxBackend, execute_behaviour
-from rfqd_jax.world.mujoco_world import MujocoWorld
-from rfqd_jax.world.scene import Scene, build_scene
-from rfqd_jax.world.timing import BehaviourTiming
+from rfqd_jax.world.seed_worlds import make_seed_worlds
 
 MODES = ("random", "variation", "recovery", "candidate")
 """Row ``mode`` names, indexed by the integer modes of :class:`Choice`."""
 RANDOM, VARIATION, RECOVERY, CANDIDATE = range(len(MODES))
 
-Tree = TypeVar("Tree")
-
-
-def stack_trees(trees: list[Tree]) -> Tree:
-    """Stack equally shaped pytrees on a new leading (seed) axis."""
-    return jax.tree_util.tree_map(lambda *leaves: jnp.stack(leaves), *trees)
-
-
-def _tree_where(cond: Array, new: Tree, old: Tree) -> Tree:
-    """``new`` if ``cond`` () else ``old``, leaf by leaf."""
-    return jax.tree_util.tree_map(lambda a, b: jnp.where(cond, a, b), new, old)
-
-
-where_seeds = jax.jit(jax.vmap(_tree_where))
-"""Per seed, ``new`` where ``mask`` (S,) else ``old``: ``where_seeds(mask, new, old)`` on trees of leading axis S."""
-
-_poses = jax.jit(pose_from_qpos)
 _signed_distances = jax.jit(jax.vmap(arenas.signed_distance))
 """(S,) signed distances of (S, 2) points, each in its seed's arena; the same floats as ``Runner``'s."""
-
-
-# --------------------------------------------------------------------------- worlds
-
-
-class SeedWorlds(Protocol):
-    """S robots, one per seed, each in its own scene."""
-
-    def poses(self) -> Array:
-        """(S, 3) world poses of the torsos."""
-        ...
-
-    def execute(self, params: Array) -> BehaviourResult:
-        """Run the behaviour ``params[s]`` (S, 36) on robot s from where it stands; results (S, ...)."""
-        ...
-
-    def reset(self, mask: np.ndarray) -> None:
-        """Put the robots where ``mask`` (S,) is True back at their initial pose."""
-        ...
-
-
-class MujocoSeedWorlds:
-    """S MuJoCo C worlds stepped one after the other in Python."""
-
-    def __init__(self, scenes: list[Scene], world: WorldConfig, controller: ControllerConfig) -> None:
-        self.worlds = [MujocoWorld(scene, world, controller) for scene in scenes]
-
-    def poses(self) -> Array:
-        """(S, 3) world poses of the torsos."""
-        return jnp.stack([w.pose for w in self.worlds])
-
-    def execute(self, params: Array) -> BehaviourResult:
-        """Each world runs its row of ``params`` (S, 36); results stacked (S, ...)."""
-        return stack_trees([w.execute(p) for w, p in zip(self.worlds, params)])
-
-    def reset(self, mask: np.ndarray) -> None:
-        """Reset the worlds where ``mask`` (S,) is True."""
-        for world, chosen in zip(self.worlds, mask):
-            if chosen:
-                world.reset()
-
-
-def _stack_models(models: list[mjx.Model]) -> tuple[mjx.Model, Any]:
-    """One model whose leaves that differ between seeds get a leading seed axis.
-
-    Returns:
-        The model and its ``vmap`` in_axes (0 on the stacked leaves, None elsewhere). With
-        one shared scene nothing is stacked and the vmapped behaviour is exactly
-        ``MjxBatchWorld.execute_batch``.
-    """
-    flat = [jax.tree_util.tree_flatten(m) for m in models]
-    treedef = flat[0][1]
-    if any(t != treedef for _, t in flat):
-        raise ValueError("the seeds' scenes differ in structure (not only in column positions)")
-    leaves, axes = [], []
-    for per_seed in zip(*(f for f, _ in flat)):
-        shared = all(np.array_equal(np.asarray(per_seed[0]), np.asarray(x)) for x in per_seed[1:])
-        leaves.append(per_seed[0] if shared else jnp.stack(per_seed))
-        axes.append(None if shared else 0)
-    return jax.tree_util.tree_unflatten(treedef, leaves), jax.tree_util.tree_unflatten(treedef, axes)
-
-
-class MjxSeedWorlds:
-    """S robots on MJX, one vmapped behaviour call for all; each seed's data and scene its own.
-
-    Seeds whose arenas differ (seeded column layouts) differ only in geom positions, so
-    those leaves of the model carry the seed axis and the rest is shared.
-    """
-
-    def __init__(self, scenes: list[Scene], world: WorldConfig, controller: ControllerConfig) -> None:
-        obstacles = scenes[0].obstacle_geoms
-        if any(not np.array_equal(s.obstacle_geoms, obstacles) for s in scenes):
-            raise ValueError("the seeds' scenes have different obstacle geoms")
-        backends = [_MjxBackend(scene, world, controller) for scene in scenes]
-        self._model, model_axes = _stack_models([b.model for b in backends])
-        self._reset_data = stack_trees([b.reset_data() for b in backends])
-        self.data = self._reset_data
-        behaviour = partial(
-            execute_behaviour,
-            obstacles=obstacles,
-            timing=BehaviourTiming.from_config(world),
-            world=world,
-            controller=controller,
-        )
-        self._execute = jax.jit(jax.vmap(behaviour, in_axes=(model_axes, 0, 0)))
-
-    def poses(self) -> Array:
-        """(S, 3) world poses of the torsos."""
-        return _poses(self.data.qpos)
-
-    def execute(self, params: Array) -> BehaviourResult:
-        """One vmapped behaviour per seed from its current data; ``params`` (S, 36)."""
-        self.data, result = self._execute(self._model, self.data, jnp.asarray(params, jnp.float32))
-        return result
-
-    def reset(self, mask: np.ndarray) -> None:
-        """Replace the data of the seeds where ``mask`` (S,) is True by their reset data."""
-        self.data = where_seeds(jnp.asarray(mask), self._reset_data, self.data)
-
-
-def make_seed_worlds(config: Config, seed_arenas: list[arenas.Arena]) -> SeedWorlds:
-    """The worlds of ``config.world.backend``, one scene per seed's arena."""
-    scenes = [build_scene(config.world, config.arena, arenas.columns(a)) for a in seed_arenas]
-    if config.world.backend == "mjx":
-        return MjxSeedWorlds(scenes, config.world, config.controller)
-    return MujocoSeedWorlds(scenes, config.world, config.controller)
-
-
-# --------------------------------------------------------------------------- training
-
-
-@dataclass
-class _EarlyStopping:
-    """``training.train``'s stopping rule for S seeds at once (host side, float64 like Python floats).
-
-    Attributes:
-        best_loss: (S,) lowest stopping-set MSE so far.
-        best_epoch: (S,) epoch of ``best_loss`` (0 = before training).
-        stale: (S,) epochs in a row without a significant gain.
-        epochs: (S,) epochs the seed has run.
-        active: (S,) the seed is still training.
-    """
-
-    best_loss: np.ndarray
-    best_epoch: np.ndarray
-    stale: np.ndarray
-    epochs: np.ndarray
-    active: np.ndarray
-
-    @classmethod
-    def start(cls, initial_loss: np.ndarray) -> _EarlyStopping:
-        """State before the first epoch, from the (S,) initial stopping-set MSE."""
-        zeros = np.zeros(initial_loss.shape, np.int64)
-        return cls(initial_loss.copy(), zeros, zeros.copy(), zeros.copy(), np.ones(initial_loss.shape, bool))
-
-    def update(self, epoch: int, loss: np.ndarray, config: ModelConfig) -> np.ndarray:
-        """Account epoch ``epoch`` of stopping-set MSE ``loss`` (S,); returns the (S,) seeds whose best it is."""
-        significant = self.best_loss - loss > config.min_improvement * np.abs(self.best_loss)
-        improved = self.active & (loss < self.best_loss)
-        self.best_loss = np.where(improved, loss, self.best_loss)
-        self.best_epoch = np.where(improved, epoch, self.best_epoch)
-        self.stale = np.where(self.active, np.where(significant, 0, self.stale + 1), self.stale)
-        self.epochs = np.where(self.active, epoch, self.epochs)
-        self.active = self.active & (self.stale < config.patience)
-        return improved
-
-
-@partial(jax.jit, static_argnames=("fraction", "std_floor"))
-def _prepare(
-    model_state: ModelState, buffer: ReplayBuffer, fraction: float, std_floor: float
-) -> tuple[ModelState, Array, Array, Array]:
-    """Per seed: refit normalisers, count the split, pick the stopping set.
-
-    Returns:
-        The model states, (S,) training and (S,) hold-out counts, and the (S, capacity)
-        stopping-set masks (hold-out, or training where the hold-out set is empty).
-    """
-
-    def one(state: ModelState, buf: ReplayBuffer) -> tuple[ModelState, Array, Array, Array]:
-        num_train, num_holdout = split_counts(buf, fraction)
-        mask = jnp.where(num_holdout > 0, holdout_mask(buf, fraction), train_mask(buf, fraction))
-        return fit_normalizers(state, buf, std_floor), num_train, num_holdout, mask
-
-    return jax.vmap(one)(model_state, buffer)
-
-
-@partial(jax.jit, static_argnames="config")
-def _evaluate_seeds(
-    model_state: ModelState, buffer: ReplayBuffer, mask: Array, config: ModelConfig
-) -> dict[str, Array]:
-    """:func:`~rfqd_jax.model.training.evaluate` per seed; each metric (S,)."""
-    return jax.vmap(lambda m, b, k: evaluate(m, b, k, config))(model_state, buffer, mask)
-
-
-@partial(jax.jit, static_argnames=("config", "bound_penalty_weight"))
-def _epoch_seeds(
-    model_state: ModelState, buffer: ReplayBuffer, keys: PRNGKey, config: ModelConfig, bound_penalty_weight: float
-) -> tuple[PRNGKey, ModelState, dict[str, Array]]:
-    """Split each seed's key (S,) like ``train`` does, then one :func:`train_epoch` per seed."""
-    keys, subs = jax.vmap(jax.random.split, out_axes=1)(keys)
-    epoch = jax.vmap(lambda m, b, k: train_epoch(m, b, k, config, bound_penalty_weight))
-    model_state, metrics = epoch(model_state, buffer, subs)
-    return keys, model_state, metrics
-
-
-def _f64(values: Array) -> np.ndarray:
-    """(S,) device values as float64 on the host, the Python floats ``train`` compares."""
-    return np.asarray(jax.device_get(values), np.float64)
-
-
-def train_seeds(
-    model_state: ModelState,
-    buffer: ReplayBuffer,
-    keys: PRNGKey,
-    config: ModelConfig,
-    std_floor: float = 1e-6,
-    bound_penalty_weight: float = 0.01,
-) -> tuple[ModelState, list[TrainReport]]:
-    """:func:`~rfqd_jax.model.training.train` for S seeds at once, its semantics per seed.
-
-    Every seed's normalisers are refit, then vmapped epochs run until every seed has met
-    the early-stopping rule (``config.patience`` epochs without a relative gain of
-    ``config.min_improvement``) or ``config.max_epochs``. A seed that has stopped keeps
-    the weights of its best epoch (possibly epoch 0) while the others go on.
-
-    Args:
-        model_state: S model states (leading seed axis).
-        buffer: S replay buffers.
-        keys: (S,) training keys.
-        config: the model config shared by the seeds.
-        std_floor: normaliser floor, as in ``train``.
-        bound_penalty_weight: log-std bound penalty, as in ``train``.
-
-    Returns:
-        The S best model states and one report per seed (``seconds`` is the shared wall time).
-
-    Raises:
-        ValueError: a seed's buffer holds no training transition, or the buffers hold
-            transitions of another model step.
-    """
-    if buffer.inputs.shape[-1] != input_dim(config.model_step):
-        width = buffer.inputs.shape[-1]
-        raise ValueError(f"the buffers hold inputs of width {width}, not of model step {config.model_step}")
-    start = time.perf_counter()
-    model_state, num_train, num_holdout, mask = _prepare(model_state, buffer, config.holdout_fraction, std_floor)
-    num_train, num_holdout = np.asarray(num_train), np.asarray(num_holdout)
-    if np.any(num_train == 0):
-        raise ValueError(f"the replay buffer of seed index {int(np.argmin(num_train))} holds no training transition")
-    metrics = jax.device_get(_evaluate_seeds(model_state, buffer, mask, config))
-    mse, nll, train_nll = [_f64(metrics["mse"])], [_f64(metrics["nll"])], []
-    stopping = _EarlyStopping.start(mse[0])
-    best_state = model_state
-    for epoch in range(1, config.max_epochs + 1):
-        keys, model_state, epoch_metrics = _epoch_seeds(model_state, buffer, keys, config, bound_penalty_weight)
-        metrics = jax.device_get(_evaluate_seeds(model_state, buffer, mask, config))
-        mse.append(_f64(metrics["mse"]))
-        nll.append(_f64(metrics["nll"]))
-        train_nll.append(_f64(epoch_metrics["train_nll"]))
-        improved = stopping.update(epoch, mse[-1], config)
-        if improved.any():
-            best_state = where_seeds(jnp.asarray(improved), model_state, best_state)
-        if not stopping.active.any():
-            break
-    seconds = time.perf_counter() - start
-    reports = [
-        TrainReport(
-            epochs=int(stopping.epochs[s]),
-            best_epoch=int(stopping.best_epoch[s]),
-            num_train=int(num_train[s]),
-            num_holdout=int(num_holdout[s]),
-            stopping_set="holdout" if num_holdout[s] > 0 else "train",
-            initial_loss=float(mse[0][s]),
-            best_loss=float(stopping.best_loss[s]),
-            holdout_mse=tuple(float(m[s]) for m in mse[: stopping.epochs[s] + 1]),
-            holdout_nll=tuple(float(m[s]) for m in nll[: stopping.epochs[s] + 1]),
-            train_nll=tuple(float(m[s]) for m in train_nll[: stopping.epochs[s]]),
-            seconds=seconds,
-        )
-        for s in range(len(num_train))
-    ]
-    return best_state, reports
 
 
 # --------------------------------------------------------------------------- the loop, vmapped
@@ -474,7 +189,7 @@ def _candidate_choice(
             mode=jnp.where(to_recovery, RECOVERY, jnp.where(has_candidates, CANDIDATE, VARIATION)).astype(jnp.int32),
             fallback=fallback,
         )
-        return choice, _tree_where(execute_candidate, remaining, cand)
+        return choice, tree_where(execute_candidate, remaining, cand)
 
     return jax.vmap(one)(keys, arrays, poses, arena, recovering)
 
@@ -499,7 +214,7 @@ def _record(
         )
         archivable = c.mode != RECOVERY
         added, status = _add_to_archive(a.real, c.params, r, c.disagreement)
-        real = _tree_where(archivable, added, a.real)
+        real = tree_where(archivable, added, a.real)
         return a.replace(real=real), {"status": jnp.where(archivable, status, AddStatus.NOT_ADDED)}
 
     arrays, out = jax.vmap(one)(arrays, choice, result)
@@ -514,7 +229,7 @@ def _rescore(arrays: LoopArrays, setup: ImaginationSetup) -> CandidateBuffer:
     def one(a: LoopArrays) -> CandidateBuffer:
         cand = a.candidates
         new = rescored(cand, predict(a.model_state, cand.params, a.start_state, setup))
-        return _tree_where(jnp.any(cand.mask), new, cand)
+        return tree_where(jnp.any(cand.mask), new, cand)
 
     return jax.vmap(one)(arrays)
 

@@ -9,7 +9,10 @@ import numpy as np
 import pytest
 
 from rfqd_jax.algorithms.loop import Runner
-from rfqd_jax.algorithms.replications import BatchedRunner, MjxSeedWorlds, MujocoSeedWorlds, stack_trees, train_seeds
+from rfqd_jax.algorithms.replications import BatchedRunner
+from rfqd_jax.model.seed_training import train_seeds
+from rfqd_jax.seed_axis import stack_trees
+from rfqd_jax.world.seed_worlds import MjxSeedWorlds, MujocoSeedWorlds
 from rfqd_jax.config import ArenaConfig, Config, ControllerConfig, ModelConfig, WorldConfig, load_config
 from rfqd_jax.model.replay_buffer import init_buffer
 from rfqd_jax.model.training import init_model_state, train

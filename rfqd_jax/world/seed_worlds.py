@@ -1,0 +1,133 @@
+"""S robots, one per seed, each in its own scene: the worlds of batched replications.
+
+``mujoco`` holds S :class:`MujocoWorld` and loops over them in Python (the faster one on a
+CPU); ``mjx`` executes the S behaviours as one vmapped call of
+:func:`~rfqd_jax.world.mjx_world.execute_behaviour` from per-seed ``mjx.Data`` (the point on
+an accelerator). Each seed has its own arena (column layouts are seeded), hence its own scene.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import Any, Protocol
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from mujoco import mjx
+
+from rfqd_jax import arenas
+from rfqd_jax.config import Config, ControllerConfig, WorldConfig
+from rfqd_jax.seed_axis import stack_trees, where_seeds
+from rfqd_jax.state import pose_from_qpos
+from rfqd_jax.types import Array
+from rfqd_jax.world.base import BehaviourResult
+from rfqd_jax.world.mjx_world import _MjxBackend, execute_behaviour
+from rfqd_jax.world.mujoco_world import MujocoWorld
+from rfqd_jax.world.scene import Scene, build_scene
+from rfqd_jax.world.timing import BehaviourTiming
+
+_poses = jax.jit(pose_from_qpos)
+
+
+class SeedWorlds(Protocol):
+    """S robots, one per seed, each in its own scene."""
+
+    def poses(self) -> Array:
+        """(S, 3) world poses of the torsos."""
+        ...
+
+    def execute(self, params: Array) -> BehaviourResult:
+        """Run the behaviour ``params[s]`` (S, 36) on robot s from where it stands; results (S, ...)."""
+        ...
+
+    def reset(self, mask: np.ndarray) -> None:
+        """Put the robots where ``mask`` (S,) is True back at their initial pose."""
+        ...
+
+
+class MujocoSeedWorlds:
+    """S MuJoCo C worlds stepped one after the other in Python."""
+
+    def __init__(self, scenes: list[Scene], world: WorldConfig, controller: ControllerConfig) -> None:
+        self.worlds = [MujocoWorld(scene, world, controller) for scene in scenes]
+
+    def poses(self) -> Array:
+        """(S, 3) world poses of the torsos."""
+        return jnp.stack([w.pose for w in self.worlds])
+
+    def execute(self, params: Array) -> BehaviourResult:
+        """Each world runs its row of ``params`` (S, 36); results stacked (S, ...)."""
+        return stack_trees([w.execute(p) for w, p in zip(self.worlds, params)])
+
+    def reset(self, mask: np.ndarray) -> None:
+        """Reset the worlds where ``mask`` (S,) is True."""
+        for world, chosen in zip(self.worlds, mask):
+            if chosen:
+                world.reset()
+
+
+def _stack_models(models: list[mjx.Model]) -> tuple[mjx.Model, Any]:
+    """One model whose leaves that differ between seeds get a leading seed axis.
+
+    Returns:
+        The model and its ``vmap`` in_axes (0 on the stacked leaves, None elsewhere). With
+        one shared scene nothing is stacked and the vmapped behaviour is exactly
+        ``MjxBatchWorld.execute_batch``.
+    """
+    flat = [jax.tree_util.tree_flatten(m) for m in models]
+    treedef = flat[0][1]
+    if any(t != treedef for _, t in flat):
+        raise ValueError("the seeds' scenes differ in structure (not only in column positions)")
+    leaves, axes = [], []
+    for per_seed in zip(*(f for f, _ in flat)):
+        shared = all(np.array_equal(np.asarray(per_seed[0]), np.asarray(x)) for x in per_seed[1:])
+        leaves.append(per_seed[0] if shared else jnp.stack(per_seed))
+        axes.append(None if shared else 0)
+    return jax.tree_util.tree_unflatten(treedef, leaves), jax.tree_util.tree_unflatten(treedef, axes)
+
+
+class MjxSeedWorlds:
+    """S robots on MJX, one vmapped behaviour call for all; each seed's data and scene its own.
+
+    Seeds whose arenas differ (seeded column layouts) differ only in geom positions, so
+    those leaves of the model carry the seed axis and the rest is shared.
+    """
+
+    def __init__(self, scenes: list[Scene], world: WorldConfig, controller: ControllerConfig) -> None:
+        obstacles = scenes[0].obstacle_geoms
+        if any(not np.array_equal(s.obstacle_geoms, obstacles) for s in scenes):
+            raise ValueError("the seeds' scenes have different obstacle geoms")
+        backends = [_MjxBackend(scene, world, controller) for scene in scenes]
+        self._model, model_axes = _stack_models([b.model for b in backends])
+        self._reset_data = stack_trees([b.reset_data() for b in backends])
+        self.data = self._reset_data
+        behaviour = partial(
+            execute_behaviour,
+            obstacles=obstacles,
+            timing=BehaviourTiming.from_config(world),
+            world=world,
+            controller=controller,
+        )
+        self._execute = jax.jit(jax.vmap(behaviour, in_axes=(model_axes, 0, 0)))
+
+    def poses(self) -> Array:
+        """(S, 3) world poses of the torsos."""
+        return _poses(self.data.qpos)
+
+    def execute(self, params: Array) -> BehaviourResult:
+        """One vmapped behaviour per seed from its current data; ``params`` (S, 36)."""
+        self.data, result = self._execute(self._model, self.data, jnp.asarray(params, jnp.float32))
+        return result
+
+    def reset(self, mask: np.ndarray) -> None:
+        """Replace the data of the seeds where ``mask`` (S,) is True by their reset data."""
+        self.data = where_seeds(jnp.asarray(mask), self._reset_data, self.data)
+
+
+def make_seed_worlds(config: Config, seed_arenas: list[arenas.Arena]) -> SeedWorlds:
+    """The worlds of ``config.world.backend``, one scene per seed's arena."""
+    scenes = [build_scene(config.world, config.arena, arenas.columns(a)) for a in seed_arenas]
+    if config.world.backend == "mjx":
+        return MjxSeedWorlds(scenes, config.world, config.controller)
+    return MujocoSeedWorlds(scenes, config.world, config.controller)
