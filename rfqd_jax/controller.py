@@ -12,7 +12,6 @@ femur = tibia = ``pitch_amplitude * s``.
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -76,5 +75,3 @@ def target_trajectory(
     times = jnp.arange(num_steps) * ctrl_dt
     return _targets_from_signals(signals(params, config), sample_index(times, config), config)
 
-
-joint_targets_jit = jax.jit(joint_targets, static_argnames="config")
