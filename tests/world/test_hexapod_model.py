@@ -34,7 +34,7 @@ def test_model_matches_the_pexod_urdf():
 
 def test_stands_still_for_five_seconds(world):
     world.reset()
-    m, d = world._model, world._data
+    d = world._data
     heights, xy = [], []
     for _ in range(500):
         world._control_step(np.zeros(18))
