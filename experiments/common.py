@@ -26,6 +26,7 @@ def arguments(description: str, default_budget: int) -> argparse.Namespace:
     parser.add_argument("--jobs", type=int, default=1, help="runs in parallel processes")
     parser.add_argument("--runs", type=Path, default=Path("runs/experiments"), help="parent of the run directories")
     parser.add_argument("--tag", default="", help="suffix of the result files (e.g. a reduced budget)")
+    parser.add_argument("--results", type=Path, default=RESULTS, help="where tables and figures go")
     parser.add_argument("overrides", nargs="*", help="KEY=VALUE applied to every run (e.g. a smaller model on a CPU)")
     return parser.parse_args()
 

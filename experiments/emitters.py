@@ -21,7 +21,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from common import CONFIGS, RESULTS, arguments, curve, final, mean_std, run_grid  # noqa: E402
+from common import CONFIGS, arguments, curve, final, mean_std, run_grid  # noqa: E402
 
 EMITTERS = ("iso_line_dd", "cma_max_disagreement", "cma_min_disagreement", "cma_random_direction")
 PRIORITIES = {"novelty": (0.0, 1.0), "high_disagreement": (1.0, 0.0), "low_disagreement": (-1.0, 0.0)}  # (disagreement, novelty)
@@ -34,10 +34,11 @@ def main() -> None:
         for e in EMITTERS
         for p, w in PRIORITIES.items()
     }
+    args.results.mkdir(parents=True, exist_ok=True)
     runs = run_grid(CONFIGS / "emitters.yaml", variants, args)
     fig, axes = plt.subplots(3, len(PRIORITIES), figsize=(4 * len(PRIORITIES), 9), squeeze=False)
     lines = ["| emitter | prioritisation | archive size | recovery steps | mean selected disagreement |", "| --- | --- | --- | --- | --- |"]
-    with open(RESULTS / f"emitters{args.tag}.csv", "w", newline="") as fh:
+    with open(args.results / f"emitters{args.tag}.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(["emitter", "priority", "seed", "num_filled", "recovery_steps", "mean_disagreement"])
         for j, priority in enumerate(PRIORITIES):
@@ -67,8 +68,8 @@ def main() -> None:
             axes[2, j].set_ylabel("recovery steps")
     axes[0, 0].legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(RESULTS / f"emitters{args.tag}.png", dpi=110)
-    (RESULTS / f"emitters{args.tag}.md").write_text("\n".join(lines) + "\n")
+    fig.savefig(args.results / f"emitters{args.tag}.png", dpi=110)
+    (args.results / f"emitters{args.tag}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 

@@ -15,7 +15,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from common import CONFIGS, RESULTS, arguments, final, mean_std, run_grid  # noqa: E402
+from common import CONFIGS, arguments, final, mean_std, run_grid  # noqa: E402
 
 CONSTRAINTS = ("minimal", "contextual", "gradient_minimal", "gradient_contextual", "soft")
 PRIORITIES = {  # (safety, disagreement, novelty) weights
@@ -37,11 +37,12 @@ def main() -> None:
         for c in CONSTRAINTS
         for p, w in PRIORITIES.items()
     }
+    args.results.mkdir(parents=True, exist_ok=True)
     runs = run_grid(CONFIGS / "policy_comparison.yaml", variants, args)
     lines = ["| constraint | prioritisation | final coverage (%) | recovery steps | steps outside |", "| --- | --- | --- | --- | --- |"]
     fig, ax = plt.subplots(figsize=(7, 5))
     markers = dict(zip(PRIORITIES, "os^vD"))
-    with open(RESULTS / f"policy_comparison{args.tag}.csv", "w", newline="") as fh:
+    with open(args.results / f"policy_comparison{args.tag}.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(["constraint", "priority", "seed", "coverage", "recovery_steps", "steps_outside"])
         for name, dirs in runs.items():
@@ -60,8 +61,8 @@ def main() -> None:
     ax.set_ylabel("final coverage (%)")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(RESULTS / f"policy_comparison{args.tag}.png", dpi=120)
-    (RESULTS / f"policy_comparison{args.tag}.md").write_text("\n".join(lines) + "\n")
+    fig.savefig(args.results / f"policy_comparison{args.tag}.png", dpi=120)
+    (args.results / f"policy_comparison{args.tag}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 

@@ -20,7 +20,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from common import CONFIGS, RESULTS, arguments, final, mean_std, metrics, run_arena, run_grid  # noqa: E402
+from common import CONFIGS, arguments, final, mean_std, metrics, run_arena, run_grid  # noqa: E402
 
 from rfqd_jax.plots import draw_trajectory  # noqa: E402
 
@@ -31,10 +31,11 @@ ALGORITHMS = {"rf_qd": "RF-QD", "da_qd": "DA-QD (collision resets)", "naive_da_q
 def main() -> None:
     args = arguments(__doc__.split("\n\n")[0], default_budget=10_000)
     variants = {f"{alg}-{n}": [f"loop.algorithm={alg}", f"arena.num_columns={n}"] for alg in ALGORITHMS for n in COLUMNS}
+    args.results.mkdir(parents=True, exist_ok=True)
     runs = run_grid(CONFIGS / "rooms.yaml", variants, args)
     lines = ["| algorithm | columns | QD-score | coverage (%) | collisions | resets |", "| --- | --- | --- | --- | --- | --- |"]
     fig, ax = plt.subplots(figsize=(6, 4))
-    with open(RESULTS / f"rooms{args.tag}.csv", "w", newline="") as fh:
+    with open(args.results / f"rooms{args.tag}.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(["algorithm", "columns", "seed", "qd_score", "coverage", "collisions", "resets"])
         for alg, label in ALGORITHMS.items():
@@ -54,9 +55,9 @@ def main() -> None:
     ax.set_ylabel("QD-score")
     ax.legend()
     fig.tight_layout()
-    fig.savefig(RESULTS / f"rooms_qd_scores{args.tag}.png", dpi=120)
+    fig.savefig(args.results / f"rooms_qd_scores{args.tag}.png", dpi=120)
     plt.close(fig)
-    (RESULTS / f"rooms{args.tag}.md").write_text("\n".join(lines) + "\n")
+    (args.results / f"rooms{args.tag}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
     fig, axes = plt.subplots(3, len(COLUMNS), figsize=(3 * len(COLUMNS), 9))
@@ -72,7 +73,7 @@ def main() -> None:
             axes[i, j].set_aspect("equal")
             axes[i, j].set_title(f"{ALGORITHMS[alg]} archive")
     fig.tight_layout()
-    fig.savefig(RESULTS / f"rooms_examples{args.tag}.png", dpi=100)
+    fig.savefig(args.results / f"rooms_examples{args.tag}.png", dpi=100)
     plt.close(fig)
 
 

@@ -18,7 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from common import CONFIGS, RESULTS, arguments, curve, final, mean_std, metrics, run_arena, run_grid  # noqa: E402
+from common import CONFIGS, arguments, curve, final, mean_std, metrics, run_arena, run_grid  # noqa: E402
 
 from rfqd_jax.plots import draw_trajectory  # noqa: E402
 
@@ -33,14 +33,14 @@ LABEL = {"vanilla_qd": "Vanilla-QD", "da_qd": "DA-QD", "rf_qd": "RF-QD"}
 def main() -> None:
     args = arguments(__doc__.split("\n\n")[0], default_budget=10_000)
     runs = run_grid(CONFIGS / "table1.yaml", {alg: [f"loop.algorithm={alg}"] for alg in PAPER}, args)
-    RESULTS.mkdir(exist_ok=True)
+    args.results.mkdir(parents=True, exist_ok=True)
     lines = [
         f"Budget {args.budget} evaluations, {args.seeds} seeds; overrides: {' '.join(args.overrides) or 'none'}",
         "",
         "| variant | resets | steps outside | recovery steps | paper resets | paper steps outside | paper recovery |",
         "| --- | --- | --- | --- | --- | --- | --- |",
     ]
-    with open(RESULTS / f"table1{args.tag}.csv", "w", newline="") as fh:
+    with open(args.results / f"table1{args.tag}.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(["variant", "seed", "resets", "steps_outside", "recovery_steps", "qd_score", "coverage"])
         for alg, dirs in runs.items():
@@ -52,14 +52,14 @@ def main() -> None:
                 f"| {LABEL[alg]} | {mean_std(cols['resets'])} | {mean_std(cols['steps_outside'])} | {rec} | "
                 + " | ".join(PAPER[alg]) + " |"
             )
-    (RESULTS / f"table1{args.tag}.md").write_text("\n".join(lines) + "\n")
+    (args.results / f"table1{args.tag}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
     fig, axes = plt.subplots(1, 3, figsize=(13, 4.5))
     for ax, (alg, dirs) in zip(axes, runs.items()):
         draw_trajectory(ax, metrics(dirs[0]), run_arena(dirs[0]), f"{LABEL[alg]} (seed 0)")
     fig.tight_layout()
-    fig.savefig(RESULTS / f"fig_trajectory{args.tag}.png", dpi=120)
+    fig.savefig(args.results / f"fig_trajectory{args.tag}.png", dpi=120)
     plt.close(fig)
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
@@ -73,7 +73,7 @@ def main() -> None:
             ax.set_ylabel(key)
     axes[0].legend()
     fig.tight_layout()
-    fig.savefig(RESULTS / f"fig_baselines_performance{args.tag}.png", dpi=120)
+    fig.savefig(args.results / f"fig_baselines_performance{args.tag}.png", dpi=120)
     plt.close(fig)
 
 
