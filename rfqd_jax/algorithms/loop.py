@@ -4,8 +4,9 @@ One real evaluation per :meth:`Runner.step`, in plain Python calling jitted piec
 
 * ``rf_qd``: candidates from QD in imagination, behaviour selection policy (safety
   constraint + prioritisation) while epsilon(s) > 0 (farther than ``arena.beta`` from the
-  unsafe set), recovery policy over the real archive otherwise. ``beta`` is the robot's
-  margin: the signed distance is measured from the torso centre, while legs reach ~0.28 m. When no candidate passes the constraint (the paper is silent),
+  unsafe set), recovery policy over the real archive otherwise, and after any behaviour that
+  collided (the robot's body touched the unsafe set). ``beta`` is the robot's margin: the
+  signed distance is measured from the torso centre, while legs reach ~0.28 m. When no candidate passes the constraint (the paper is silent),
   ``selection.fallback`` decides: ``safest`` executes the candidate of highest predicted
   epsilon, ``recovery`` runs the recovery policy instead; both are counted as fallbacks;
 * ``da_qd``: a uniformly random imagined candidate, emulated resets (circle: 0.5 m outside;
@@ -69,6 +70,8 @@ class LoopArrays:
         buffer: replay buffer of every executed behaviour.
         start_state_sum: (46,) sum of observed gait-start states (imagination starts from the mean).
         start_state_count: () how many were summed.
+        last_collided: () the last executed behaviour touched an obstacle: the robot's body is
+            in the unsafe set, so RF-QD recovers next.
     """
 
     key: PRNGKey
@@ -78,6 +81,7 @@ class LoopArrays:
     buffer: ReplayBuffer
     start_state_sum: Array
     start_state_count: Array
+    last_collided: Array
 
     @property
     def start_state(self) -> Array:
@@ -98,6 +102,7 @@ def init_arrays(config: Config) -> LoopArrays:
         buffer=init_buffer(config.model.replay_capacity, config.model.model_step),
         start_state_sum=jnp.zeros((STATE_DIM,), jnp.float32),
         start_state_count=jnp.zeros((), jnp.int32),
+        last_collided=jnp.zeros((), bool),
     )
 
 
@@ -193,7 +198,8 @@ class Runner:
             return jax.random.uniform(keys[0], (NUM_PARAMS,)), jnp.zeros(()), "random", True
         if algorithm == "vanilla_qd":
             return ask(keys[0], self.arrays.real, cfg.variation)[0], jnp.zeros(()), "variation", True
-        if algorithm == "rf_qd" and not float(_signed_distance(self.arena, pose[:2])) > cfg.arena.beta:
+        outside = not float(_signed_distance(self.arena, pose[:2])) > cfg.arena.beta
+        if algorithm == "rf_qd" and (outside or bool(self.arrays.last_collided)):
             return self._recovery(pose)
         if not bool(jnp.any(self.arrays.candidates.mask)):
             self._refill(keys[1])
@@ -232,6 +238,7 @@ class Runner:
             start_state_sum=total,
             start_state_count=count,
             buffer=add_trajectory(self.arrays.buffer, result.trajectory, cfg.model.model_step),
+            last_collided=result.collided,
         )
         status = AddStatus.NOT_ADDED
         if archivable:

@@ -10,9 +10,9 @@ All seeds share the evaluation index, so everything the sequential loop decides 
 index alone happens in step: the random-init phase, the retraining evaluations. What
 depends on a seed's own state is decided per seed with masks, never with a Python branch:
 
-* selection: RF-QD's recovery policy (taken within ``arena.beta`` of the unsafe set), the
-  selection policy, the variation offspring (empty imagination) and DA-QD's uniform pick are
-  all computed for every seed, and ``jnp.where`` on the seed's mode picks one;
+* selection: RF-QD's recovery policy (taken within ``arena.beta`` of the unsafe set or after
+  a collision), the selection policy, the variation offspring (empty imagination) and DA-QD's
+  uniform pick are all computed for every seed, and ``jnp.where`` on the seed's mode picks one;
 * refill: when ANY seed needs a refill (it is in the candidate branch with an empty
   buffer), QD in imagination runs vmapped for ALL seeds with their own keys and only the
   seeds that needed it take the new buffer; the others keep theirs. The vmapped
@@ -210,7 +210,10 @@ def _record(
     def one(a: LoopArrays, c: Choice, r: BehaviourResult) -> tuple[LoopArrays, dict[str, Array]]:
         total, count = _record_start_state(a.start_state_sum, a.start_state_count, r)
         a = a.replace(
-            start_state_sum=total, start_state_count=count, buffer=add_trajectory(a.buffer, r.trajectory, model_step)
+            start_state_sum=total,
+            start_state_count=count,
+            buffer=add_trajectory(a.buffer, r.trajectory, model_step),
+            last_collided=r.collided,
         )
         archivable = c.mode != RECOVERY
         added, status = _add_to_archive(a.real, c.params, r, c.disagreement)
@@ -286,8 +289,11 @@ class BatchedRunner:
         distance, has_candidates = jax.device_get(
             (_signed_distances(self.arena, poses[:, :2]), jnp.any(self.arrays.candidates.mask, axis=-1))
         )
-        # Runner._choose's rule, on the same (float64) numbers: recover within beta of the unsafe set.
-        recovering = ~(distance.astype(np.float64) > cfg.arena.beta) & (cfg.loop.algorithm == "rf_qd")
+        # Runner._choose's rule, on the same (float64) numbers: recover within beta of the unsafe
+        # set, or after a collision.
+        collided = np.asarray(jax.device_get(self.arrays.last_collided))
+        outside = ~(distance.astype(np.float64) > cfg.arena.beta)
+        recovering = (outside | collided) & (cfg.loop.algorithm == "rf_qd")
         needed = ~recovering & ~has_candidates
         if needed.any():
             candidates, generations = _refill(

@@ -102,3 +102,17 @@ def test_room_with_columns_and_recovery_fallback_runs():
     assert last["recovery_steps"] == sum(r["mode"] == "recovery" for r in rows)
     assert last["recovery_steps"] >= last["fallbacks"]  # every fallback ran the recovery policy
     assert last["invalid"] >= last["collisions"]
+
+
+def test_rf_qd_recovers_after_a_collision():
+    """A column right in front of the robot: after every collided behaviour RF-QD runs a recovery move."""
+    runner = _runner(
+        "rf_qd", "arena.kind=room", "arena.columns=[[0.45, 0.0]]", "loop.budget=40", "loop.random_init=30",
+        "loop.retrain_every=10",
+    )
+    rows = [runner.step() for _ in range(40)]
+    assert rows[29]["collided"]  # measured for this seed: the last random behaviour hits the column
+    followed = [(a, b) for a, b in zip(rows[29:-1], rows[30:]) if a["collided"]]
+    assert len(followed) >= 2  # the last random one and at least one RF-QD candidate collided
+    assert all(b["mode"] == "recovery" for _, b in followed)
+    assert all(not b["mode"] == "recovery" for a, b in zip(rows[29:-1], rows[30:]) if not a["collided"])
