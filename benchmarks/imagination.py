@@ -189,13 +189,13 @@ def cpu_model() -> str:
     return platform.processor()
 
 
-def sweep(quick: bool) -> list[tuple[int, int, int]]:
+def sweep(quick: bool, batches: list[int], model_steps: list[int], members: list[int]) -> list[tuple[int, int, int]]:
     """(batch, model step, members) points; the reference point comes first."""
     ref = (REFERENCE["batch"], REFERENCE["model_step"], REFERENCE["members"])
     if quick:
         points = [(b, n, e) for b in (64, 256) for n in (10, 3) for e in (2, 4)]
     else:
-        points = [(b, n, e) for b in (256, 1024, 4096) for n in (1, 10) for e in (4, 8)]
+        points = [(b, n, e) for b in batches for n in model_steps for e in members]
     return [ref] + [p for p in points if p != ref]
 
 
@@ -226,12 +226,15 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="small CPU sweep; the reference point runs once")
     parser.add_argument("--reps", type=int, default=5, help="timed calls per point (the fastest is kept)")
     parser.add_argument("--out", type=str, default=None, help="write the results as JSON here")
+    parser.add_argument("--batches", type=int, nargs="+", default=[256, 1024, 4096], help="full sweep: batch sizes")
+    parser.add_argument("--model-steps", type=int, nargs="+", default=[1, 10], help="full sweep: model steps n")
+    parser.add_argument("--members", type=int, nargs="+", default=[4, 8], help="full sweep: ensemble sizes")
     args = parser.parse_args()
     reps = min(args.reps, 3) if args.quick else args.reps
     cpu = jax.default_backend() == "cpu"
     load_start = os.getloadavg()[0]
     rows = []
-    for i, (batch, model_step, members) in enumerate(sweep(args.quick)):
+    for i, (batch, model_step, members) in enumerate(sweep(args.quick, args.batches, args.model_steps, args.members)):
         config = ModelConfig(ensemble_size=members, model_step=model_step)
         rows.append(rollout_row(config, batch, 1 if (i == 0 and args.quick) else reps))
         print(f"done: batch {batch}, model step {model_step}, members {members}", flush=True)

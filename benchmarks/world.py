@@ -21,6 +21,9 @@ os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_sched
 from harness import run_case, write_results  # noqa: E402
 
 
+CASES = ("mujoco_c", "mjx_single", "mjx_batch")
+
+
 def _run_case(case: str, batch: int, repeats: int) -> dict:
     import jax
     import jax.numpy as jnp
@@ -83,14 +86,15 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--timeout", type=float, default=900.0, help="seconds per case")
     parser.add_argument("--out", default=None, help="JSON output path")
+    parser.add_argument("--cases", nargs="+", choices=CASES, default=list(CASES), help="which cases to run")
     parser.add_argument("--case", default=None, help=argparse.SUPPRESS)
     parser.add_argument("--batch", type=int, default=1, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.case:
         print(json.dumps(_run_case(args.case, args.batch, args.repeats)))
         return
-    cases = [("mujoco_c", args.sequential), ("mjx_single", args.sequential)]
-    cases += [("mjx_batch", b) for b in args.batches]
+    cases = [(c, args.sequential) for c in ("mujoco_c", "mjx_single") if c in args.cases]
+    cases += [("mjx_batch", b) for b in args.batches if "mjx_batch" in args.cases]
     rows = []
     for case, batch in cases:
         cmd = [sys.executable, __file__, "--case", case, "--batch", str(batch), "--repeats", str(args.repeats)]

@@ -39,6 +39,10 @@ class MujocoWorld:
     A behaviour whose physics goes non-finite (or trips one of MuJoCo's instability warnings) is
     flagged ``nan`` and the simulator is rolled back to the state before it, so the
     reset-free run can go on from a physical state.
+
+    Its small jitted helpers (gait targets, outcome summary, pose) run on the host CPU, next to
+    the simulator: on a GPU machine each would otherwise pay a dispatch and two transfers per
+    behaviour. Their outputs are uncommitted, so jitted consumers move them where they run.
     """
 
     def __init__(self, scene: Scene, world: WorldConfig, controller: ControllerConfig) -> None:
@@ -47,6 +51,7 @@ class MujocoWorld:
         self._obstacles = scene.obstacle_geoms
         self._world = world
         self._timing = BehaviourTiming.from_config(world)
+        self._host = jax.devices("cpu")[0]
         self._targets = jax.jit(
             lambda p: target_trajectory(p, self._timing.gait_steps, world.ctrl_dt, controller)
         )
@@ -55,7 +60,8 @@ class MujocoWorld:
     @property
     def pose(self) -> Array:
         """World pose (3,) of the torso."""
-        return _pose_from_qpos(jnp.asarray(self._data.qpos, jnp.float32))
+        with jax.default_device(self._host):
+            return _pose_from_qpos(jnp.asarray(self._data.qpos, jnp.float32))
 
     def reset(self) -> None:
         """Back to the model's initial pose at the origin, at rest."""
@@ -98,7 +104,8 @@ class MujocoWorld:
         """
         backup = self.get_state()
         warnings_before = self._bad_warnings()
-        actions = np.asarray(self._targets(jnp.asarray(params, jnp.float32)), np.float64)
+        with jax.default_device(self._host):
+            actions = np.asarray(self._targets(jnp.asarray(np.asarray(params), jnp.float32)), np.float64)
         hit = False
         zero = np.zeros(self._model.nu)
         for _ in range(self._timing.settle_steps):
@@ -117,10 +124,11 @@ class MujocoWorld:
         qpos_arr, qvel_arr = np.asarray(qpos, np.float32), np.asarray(qvel, np.float32)
         if unstable:
             qpos_arr[-1] = np.nan
-        result = summarise_jit(
-            jnp.asarray(qpos_arr), jnp.asarray(qvel_arr), jnp.asarray(actions, jnp.float32),
-            jnp.asarray(hit), torso_min_height=self._world.torso_min_height,
-        )
+        with jax.default_device(self._host):
+            result = summarise_jit(
+                jnp.asarray(qpos_arr), jnp.asarray(qvel_arr), jnp.asarray(actions, jnp.float32),
+                jnp.asarray(hit), torso_min_height=self._world.torso_min_height,
+            )
         if bool(result.nan):
             self.set_state(backup)
         return result
