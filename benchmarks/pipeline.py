@@ -29,6 +29,14 @@ from rfqd_jax.algorithms.loop import Runner  # noqa: E402
 from rfqd_jax.config import load_config  # noqa: E402
 
 
+_COMPILES = {"count": 0}
+
+
+def _count_compiles(event: str, duration: float, **kwargs) -> None:
+    if event == "/jax/core/compile/backend_compile_duration":
+        _COMPILES["count"] += 1
+
+
 def _timed(totals: dict[str, float], name: str, fn):
     def wrapper(*args, **kwargs):
         start = time.perf_counter()
@@ -45,22 +53,29 @@ def main() -> None:
     parser.add_argument("--budget", type=int, default=300)
     parser.add_argument("--warm-from", type=int, default=None, help="evaluation after which the warm window starts (default: half)")
     parser.add_argument("--out", default=None)
+    parser.add_argument("--progress-every", type=int, default=1000, help="print elapsed time every N evaluations")
     parser.add_argument("overrides", nargs="*")
     args = parser.parse_args()
     config = load_config(args.config, list(args.overrides) + [f"loop.budget={args.budget}", "loop.algorithm=rf_qd"])
+    jax.monitoring.register_event_duration_secs_listener(_count_compiles)
     runner = Runner(config)
     totals: dict[str, float] = defaultdict(float)
     runner.world.execute = _timed(totals, "world", runner.world.execute)
     runner._refill = _timed(totals, "imagination", runner._refill)
     runner._retrain = _timed(totals, "training", runner._retrain)
     loop.select = _timed(totals, "selection", loop.select)
+    loop.novelty = _timed(totals, "selection", loop.novelty)
     warm_from = args.warm_from if args.warm_from is not None else args.budget // 2
     windows = {}
     start, snapshot = time.perf_counter(), None
     while not runner.done:
         if runner.counters.evaluations == warm_from:
             snapshot = (time.perf_counter(), dict(totals))
+            compiles_before_warm = _COMPILES["count"]
         runner.step()
+        if runner.counters.evaluations % args.progress_every == 0:
+            parts = " ".join(f"{k} {v:.1f}" for k, v in sorted(totals.items()))
+            print(f"evaluation {runner.counters.evaluations}: {time.perf_counter() - start:.1f} s ({parts})", flush=True)
     end = time.perf_counter()
     windows["whole"] = (end - start, dict(totals), args.budget)
     if snapshot is not None:
@@ -76,6 +91,10 @@ def main() -> None:
             f"{per.get('imagination', 0):>8.1f} {per.get('training', 0):>8.1f} {per['other']:>8.1f}"
         )
     report["counters"] = runner.counters.as_dict()
+    report["compilations"] = _COMPILES["count"]
+    if snapshot is not None:
+        report["compilations_in_warm_window"] = _COMPILES["count"] - compiles_before_warm
+        print(f"XLA compilations: {_COMPILES['count']} in all, {report['compilations_in_warm_window']} in the warm window")
     if args.out:
         meta = {"date": datetime.date.today().isoformat(), "machine": platform.platform(), "device": str(jax.devices()[0]),
                 "jax": jax.__version__, "overrides": args.overrides, "config": args.config}
