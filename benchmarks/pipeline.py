@@ -63,8 +63,7 @@ def main() -> None:
     runner.world.execute = _timed(totals, "world", runner.world.execute)
     runner._refill = _timed(totals, "imagination", runner._refill)
     runner._retrain = _timed(totals, "training", runner._retrain)
-    loop.select = _timed(totals, "selection", loop.select)
-    loop.novelty = _timed(totals, "selection", loop.novelty)
+    loop.choose = _timed(totals, "selection", loop.choose)
     warm_from = args.warm_from if args.warm_from is not None else args.budget // 2
     windows = {}
     start, snapshot = time.perf_counter(), None

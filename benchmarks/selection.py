@@ -1,10 +1,12 @@
 """Selection policy latency: one real step's choice from a candidate buffer of C slots.
 
 Times exactly what :meth:`rfqd_jax.algorithms.loop.Runner._choose` does per real step in
-RF-QD once the buffer holds candidates: novelty of the C predicted descriptors against the
-real archive (k nearest filled cells), ``select`` (pose composition, epsilon and its
-gradient, constraint, prioritisation, argmax), the host read of the fallback flag, and
-``take`` (the chosen slot leaves the buffer). The archive is a 50 x 50 grid with
+RF-QD once the buffer holds candidates: one call of
+:func:`rfqd_jax.algorithms.candidates.choose` (novelty of the C predicted descriptors
+against the real archive (k nearest filled cells), ``select`` (pose composition, epsilon and
+its gradient, constraint, prioritisation, argmax) and ``take``) and the host read of the
+fallback flag. ``--split`` also times the three parts as separate dispatches, as the loop
+did before they were fused. The archive is a 50 x 50 grid with
 ``--filled`` of its cells holding random elites; candidates are random predictions around
 the robot. Median of the timed steps, after a warm-up that compiles everything.
 
@@ -29,7 +31,7 @@ from harness import write_results  # noqa: E402
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from rfqd_jax import qd  # noqa: E402
-from rfqd_jax.algorithms.candidates import CandidateBuffer, take  # noqa: E402
+from rfqd_jax.algorithms.candidates import CandidateBuffer, choose, take  # noqa: E402
 from rfqd_jax.arenas import build_arena  # noqa: E402
 from rfqd_jax.config import ArenaConfig, RepertoireConfig, SelectionConfig  # noqa: E402
 from rfqd_jax.selection.policy import CandidateView, SelectionParams, select  # noqa: E402
@@ -62,7 +64,7 @@ def _buffer(key: jax.Array, capacity: int) -> CandidateBuffer:
     )
 
 
-def time_selection(capacity: int, steps: int, filled: float, constraint: str, k: int) -> dict:
+def time_selection(capacity: int, steps: int, filled: float, constraint: str, k: int, split: bool) -> dict:
     """Median and 90th-percentile milliseconds of one selection step at buffer capacity C."""
     key = jax.random.PRNGKey(0)
     real = _archive(key, filled)
@@ -78,23 +80,27 @@ def time_selection(capacity: int, steps: int, filled: float, constraint: str, k:
         if not bool(jnp.any(buf.mask)):
             buf = _buffer(jax.random.fold_in(key, i), capacity)
         t0 = time.perf_counter()
-        view = CandidateView(
-            local_end_pose=buf.local_end_pose,
-            disagreement=buf.disagreement,
-            novelty=qd.novelty(real, buf.descriptor, k),
-            mask=buf.mask,
-        )
-        chosen = select(pose, view, arena, params)
-        fallback = bool(chosen.fallback)
-        buf, genotype, _ = take(buf, chosen.index)
+        if split:
+            view = CandidateView(
+                local_end_pose=buf.local_end_pose,
+                disagreement=buf.disagreement,
+                novelty=qd.novelty(real, buf.descriptor, k),
+                mask=buf.mask,
+            )
+            chosen = select(pose, view, arena, params)
+            bool(chosen.fallback)
+            buf, genotype, _ = take(buf, chosen.index)
+        else:
+            chosen, buf, genotype, _ = choose(pose, buf, real, arena, params, k)
+            bool(chosen.fallback)
         genotype.block_until_ready()
         if i >= 5:
             times.append(time.perf_counter() - t0)
-        del fallback
     times.sort()
     return {
         "capacity": capacity,
         "constraint": constraint,
+        "dispatch": "split" if split else "fused",
         "filled_cells": int(qd.num_filled(real)),
         "median_ms": 1e3 * statistics.median(times),
         "p90_ms": 1e3 * times[int(0.9 * (len(times) - 1))],
@@ -109,18 +115,23 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=200, help="timed selection steps per row")
     parser.add_argument("--filled", type=float, default=0.5, help="fraction of archive cells filled")
     parser.add_argument("--novelty-k", type=int, default=RepertoireConfig().novelty_k)
+    parser.add_argument("--split", action="store_true", help="also time novelty, select and take as 3 dispatches")
     parser.add_argument("--out", default=None, help="JSON output path")
     args = parser.parse_args()
     rows = [
-        time_selection(c, args.steps, args.filled, con, args.novelty_k)
+        time_selection(c, args.steps, args.filled, con, args.novelty_k, split)
+        for split in ([False, True] if args.split else [False])
         for con in args.constraints
         for c in args.capacities
     ]
     print(f"device: {jax.devices()[0]}")
-    print("| candidates C | constraint | filled cells | median ms / step | p90 ms |")
-    print("| ---: | :--- | ---: | ---: | ---: |")
+    print("| candidates C | constraint | dispatch | filled cells | median ms / step | p90 ms |")
+    print("| ---: | :--- | :--- | ---: | ---: | ---: |")
     for r in rows:
-        print(f"| {r['capacity']:,} | {r['constraint']} | {r['filled_cells']:,} | {r['median_ms']:.3f} | {r['p90_ms']:.3f} |")
+        print(
+            f"| {r['capacity']:,} | {r['constraint']} | {r['dispatch']} | {r['filled_cells']:,} "
+            f"| {r['median_ms']:.3f} | {r['p90_ms']:.3f} |"
+        )
     if args.out:
         write_results(args.out, rows, novelty_k=args.novelty_k)
 

@@ -12,8 +12,10 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
+from rfqd_jax.arenas import Arena
 from rfqd_jax.model.imagination import Prediction
-from rfqd_jax.qd.repertoire import Repertoire, is_filled
+from rfqd_jax.qd.repertoire import Repertoire, is_filled, novelty
+from rfqd_jax.selection.policy import CandidateView, Selection, SelectionParams, select
 from rfqd_jax.types import Array
 
 
@@ -98,3 +100,37 @@ def rescored(candidates: CandidateBuffer, prediction: Prediction) -> CandidateBu
 def take(candidates: CandidateBuffer, index: Array) -> tuple[CandidateBuffer, Array, Array]:
     """Remove slot ``index`` (); returns the buffer, its genotype (36,) and disagreement ()."""
     return candidates.replace(mask=candidates.mask.at[index].set(False)), candidates.params[index], candidates.disagreement[index]
+
+
+def select_and_take(
+    robot_pose: Array, candidates: CandidateBuffer, real: Repertoire, arena: Arena, params: SelectionParams, novelty_k: int
+) -> tuple[Selection, CandidateBuffer, Array, Array]:
+    """RF-QD's choice from the buffer: novelty against the real archive, the policy, ``take``.
+
+    Traced inside the caller's jit (one dispatch per real step, see :func:`choose`).
+
+    Args:
+        robot_pose: (3,) current world pose.
+        candidates: the buffer (K slots, at least one filled).
+        real: the real repertoire the novelty of each candidate's descriptor is measured against.
+        arena: the safe region.
+        params: constraint, weights and beta of the policy.
+        novelty_k: neighbours of the novelty score.
+
+    Returns:
+        The selection, the buffer without the chosen slot, its genotype (36,) and predicted
+        disagreement (). A caller that recovers instead (``fallback``) keeps the old buffer.
+    """
+    view = CandidateView(
+        local_end_pose=candidates.local_end_pose,
+        disagreement=candidates.disagreement,
+        novelty=novelty(real, candidates.descriptor, novelty_k),
+        mask=candidates.mask,
+    )
+    chosen = select(robot_pose, view, arena, params)
+    remaining, genotype, disagreement = take(candidates, chosen.index)
+    return chosen, remaining, genotype, disagreement
+
+
+choose = jax.jit(select_and_take, static_argnames="novelty_k")
+"""Jitted :func:`select_and_take`: the sequential loop's whole selection in one dispatch."""

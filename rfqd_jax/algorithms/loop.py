@@ -34,6 +34,7 @@ from rfqd_jax import arenas
 from rfqd_jax.algorithms.candidates import (
     CandidateBuffer,
     candidates_from_imagination,
+    choose,
     empty_candidates,
     rescored,
     take,
@@ -47,8 +48,8 @@ from rfqd_jax.model.replay_buffer import ReplayBuffer, add_trajectory, init_buff
 from rfqd_jax.model.training import ModelState, init_model_state, train
 from rfqd_jax.qd.map_elites import ask
 from rfqd_jax.qd.metrics import archive_stats
-from rfqd_jax.qd.repertoire import AddStatus, Repertoire, add, is_filled, novelty, repertoire_from_config
-from rfqd_jax.selection.policy import CandidateView, SelectionParams, select
+from rfqd_jax.qd.repertoire import AddStatus, Repertoire, add, is_filled, repertoire_from_config
+from rfqd_jax.selection.policy import SelectionParams
 from rfqd_jax.selection.recovery import recover
 from rfqd_jax.state import STATE_DIM
 from rfqd_jax.types import Array, PRNGKey
@@ -208,21 +209,15 @@ class Runner:
             self.counters.empty_imagination += 1
             return ask(keys[0], self.arrays.real, cfg.variation)[0], jnp.zeros(()), "variation", True
         if algorithm == "rf_qd":
-            view = CandidateView(
-                local_end_pose=cand.local_end_pose,
-                disagreement=cand.disagreement,
-                novelty=novelty(self.arrays.real, cand.descriptor, cfg.repertoire.novelty_k),
-                mask=cand.mask,
+            chosen, cand, params, disagreement = choose(
+                pose, cand, self.arrays.real, self.arena, self.selection, cfg.repertoire.novelty_k
             )
-            chosen = select(pose, view, self.arena, self.selection)
-            index = chosen.index
             if bool(chosen.fallback):
                 self.counters.fallbacks += 1
                 if cfg.selection.fallback == "recovery":
                     return self._recovery(pose)
         else:
-            index = _uniform_slot(keys[0], cand.mask)
-        cand, params, disagreement = take(cand, index)
+            cand, params, disagreement = take(cand, _uniform_slot(keys[0], cand.mask))
         self.arrays = self.arrays.replace(candidates=cand)
         return params, disagreement, "candidate", True
 

@@ -48,7 +48,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rfqd_jax import arenas
-from rfqd_jax.algorithms.candidates import CandidateBuffer, candidates_from_imagination, rescored, take
+from rfqd_jax.algorithms.candidates import CandidateBuffer, candidates_from_imagination, rescored, select_and_take, take
 from rfqd_jax.algorithms.counters import Counters
 from rfqd_jax.algorithms.imagined_qd import ImaginationSetup, imagined_repertoire, predict
 from rfqd_jax.algorithms.loop import (
@@ -67,9 +67,9 @@ from rfqd_jax.model.replay_buffer import add_trajectory
 from rfqd_jax.model.seed_training import train_seeds
 from rfqd_jax.model.training import TrainReport
 from rfqd_jax.qd.map_elites import ask
-from rfqd_jax.qd.repertoire import AddStatus, is_filled, novelty
+from rfqd_jax.qd.repertoire import AddStatus, is_filled
 from rfqd_jax.seed_axis import stack_trees, tree_where, where_seeds
-from rfqd_jax.selection.policy import CandidateView, SelectionParams, select
+from rfqd_jax.selection.policy import SelectionParams
 from rfqd_jax.selection.recovery import recover
 from rfqd_jax.types import Array, PRNGKey
 from rfqd_jax.world.base import BehaviourResult
@@ -170,19 +170,13 @@ def _candidate_choice(
         offspring = ask(key, real, variation)[0]
         recovery = real.genotypes[recover(pose, real.extras["local_end_pose"], is_filled(real), ar).index]
         if algorithm == "rf_qd":
-            view = CandidateView(
-                local_end_pose=cand.local_end_pose,
-                disagreement=cand.disagreement,
-                novelty=novelty(real, cand.descriptor, novelty_k),
-                mask=cand.mask,
-            )
-            chosen = select(pose, view, ar, selection)
-            index, fallback = chosen.index, chosen.fallback & has_candidates & ~rec
+            chosen, remaining, params, disagreement = select_and_take(pose, cand, real, ar, selection, novelty_k)
+            fallback = chosen.fallback & has_candidates & ~rec
         else:
-            index, fallback = _uniform_slot(key, cand.mask), jnp.zeros((), bool)
+            remaining, params, disagreement = take(cand, _uniform_slot(key, cand.mask))
+            fallback = jnp.zeros((), bool)
         to_recovery = rec | (fallback & recovery_fallback)
         execute_candidate = has_candidates & ~to_recovery
-        remaining, params, disagreement = take(cand, index)
         choice = Choice(
             params=jnp.where(execute_candidate, params, jnp.where(to_recovery, recovery, offspring)),
             disagreement=jnp.where(execute_candidate, disagreement, 0.0),

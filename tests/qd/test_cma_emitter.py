@@ -49,7 +49,8 @@ def test_rotated_ellipsoid_converges_and_learns_the_inverse_hessian() -> None:
     rot, sc = jnp.asarray(rotation, jnp.float32), jnp.asarray(scales, jnp.float32)
 
     def ellipsoid(x: jax.Array) -> jax.Array:
-        return jnp.sum(((x - 0.3) @ rot * sc) ** 2, axis=-1)
+        # Full float32 matmul: at the GPU's default (TF32) precision f itself is off by ~1e-8.
+        return jnp.sum((jnp.matmul(x - 0.3, rot, precision=jax.lax.Precision.HIGHEST) * sc) ** 2, axis=-1)
 
     states = minimise(ellipsoid, 900, 2)
     assert np.all(np.asarray(ellipsoid(states.mean)) < 1e-8)  # measured ~2e-11
