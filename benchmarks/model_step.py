@@ -6,7 +6,7 @@ held-out ones. Reported per n: mean final-displacement error as a fraction of th
 displacement spread, median yaw error, training time and time of one imagined generation.
 
     python benchmarks/model_step.py --out benchmarks/results/model_step_cpu.json
-    python benchmarks/model_step.py --hidden 500 500 --out benchmarks/results/model_step_gpu.json
+    python benchmarks/model_step.py --hidden 500 500 --precisions default highest --out benchmarks/results/model_step_gpu.json
 """
 
 from __future__ import annotations
@@ -40,6 +40,10 @@ def main() -> None:
     parser.add_argument("--test", type=int, default=100, help="held-out behaviours")
     parser.add_argument("--hidden", type=int, nargs="+", default=[128, 128])
     parser.add_argument("--epochs", type=int, default=60)
+    parser.add_argument(
+        "--precisions", nargs="+", choices=["default", "highest"], default=["default"],
+        help="matmul precisions to imagine at (the GPU's default is TF32; the CPU computes float32 either way)",
+    )
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
 
@@ -66,23 +70,27 @@ def main() -> None:
         t0 = time.perf_counter()
         state, report = train(init_model_state(jax.random.key(1), cfg), buffer, jax.random.key(2), cfg)
         train_s = time.perf_counter() - t0
-        fn = lambda q: imagine(state, q, start, cfg, ControllerConfig(), world_cfg.ctrl_dt, steps)  # noqa: E731
-        pred = jax.block_until_ready(fn(jnp.asarray(params[args.train :])))
-        batch = jnp.asarray(np.random.default_rng(1).uniform(size=(1024, 36)), jnp.float32)
-        jax.block_until_ready(fn(batch))
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(batch))
-        gen_s = time.perf_counter() - t0
-        err = np.linalg.norm(np.asarray(pred.final_pose[:, :2]) - true[:, :2], axis=1)
-        yaw = np.abs(np.asarray(wrap_angle(pred.final_pose[:, 2] - true[:, 2])))
-        rows.append({
-            "model_step": n, "model_steps": steps // n, "error_over_spread": float(err.mean() / spread),
-            "median_error_m": float(np.median(err)), "median_yaw_error": float(np.median(yaw)),
-            "epochs": report.epochs, "train_s": train_s, "generation_1024_s": gen_s,
-        })
-        r = rows[-1]
-        print(f"n={n:>2} K={r['model_steps']:>3}: error/spread {r['error_over_spread']:.3f}, median {100 * r['median_error_m']:.1f} cm, "
-              f"yaw {r['median_yaw_error']:.3f} rad, {r['epochs']} epochs in {train_s:.0f} s, 1,024 imagined in {gen_s * 1e3:.0f} ms")
+        for name in args.precisions:
+            precision = None if name == "default" else name
+            fn = lambda q, p=precision: imagine(state, q, start, cfg, ControllerConfig(), world_cfg.ctrl_dt, steps, p)  # noqa: E731
+            pred = jax.block_until_ready(fn(jnp.asarray(params[args.train :])))
+            batch = jnp.asarray(np.random.default_rng(1).uniform(size=(1024, 36)), jnp.float32)
+            jax.block_until_ready(fn(batch))
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(batch))
+            gen_s = time.perf_counter() - t0
+            err = np.linalg.norm(np.asarray(pred.final_pose[:, :2]) - true[:, :2], axis=1)
+            yaw = np.abs(np.asarray(wrap_angle(pred.final_pose[:, 2] - true[:, 2])))
+            rows.append({
+                "model_step": n, "model_steps": steps // n, "precision": name,
+                "error_over_spread": float(err.mean() / spread), "median_error_m": float(np.median(err)),
+                "median_yaw_error": float(np.median(yaw)), "epochs": report.epochs, "train_s": train_s,
+                "generation_1024_s": gen_s,
+            })
+            r = rows[-1]
+            print(f"n={n:>2} K={r['model_steps']:>3} {name:>7}: error/spread {r['error_over_spread']:.3f}, "
+                  f"median {100 * r['median_error_m']:.1f} cm, yaw {r['median_yaw_error']:.3f} rad, "
+                  f"{r['epochs']} epochs in {train_s:.0f} s, 1,024 imagined in {gen_s * 1e3:.1f} ms")
     if args.out:
         meta = {"date": datetime.date.today().isoformat(), "machine": platform.platform(), "device": str(jax.devices()[0]),
                 "jax": jax.__version__, "spread_m": spread, "train": args.train, "test": args.test, "hidden": args.hidden}

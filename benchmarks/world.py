@@ -21,7 +21,9 @@ os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_sched
 from harness import run_case, write_results  # noqa: E402
 
 
-CASES = ("mujoco_c", "mjx_single", "mjx_batch")
+CASES = ("mujoco_c", "mujoco_c_device_helpers", "mjx_single", "mjx_batch")
+"""``mujoco_c_device_helpers``: the C backend with its jitted helpers moved from the host CPU
+to the default device (the accelerator), as they ran before; for the side-by-side ratio."""
 
 
 def _run_case(case: str, batch: int, repeats: int) -> dict:
@@ -38,10 +40,12 @@ def _run_case(case: str, batch: int, repeats: int) -> dict:
     physics_steps = (timing.settle_steps + timing.gait_steps) * timing.substeps
     scene = build_scene(world_cfg, ArenaConfig())
     params = jnp.asarray(np.random.default_rng(0).uniform(size=(batch, 36)), jnp.float32)
-    if case == "mujoco_c":
+    if case.startswith("mujoco_c"):
         from rfqd_jax.world.mujoco_world import MujocoWorld
 
         world = MujocoWorld(scene, world_cfg, ControllerConfig())
+        if case == "mujoco_c_device_helpers":
+            world._host = jax.devices()[0]
         world.execute(params[0])
         run = lambda: [world.execute(p) for p in params]  # noqa: E731
         compile_s = 0.0
@@ -86,25 +90,27 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--timeout", type=float, default=900.0, help="seconds per case")
     parser.add_argument("--out", default=None, help="JSON output path")
-    parser.add_argument("--cases", nargs="+", choices=CASES, default=list(CASES), help="which cases to run")
+    parser.add_argument(
+        "--cases", nargs="+", choices=CASES, default=["mujoco_c", "mjx_single", "mjx_batch"], help="which cases to run"
+    )
     parser.add_argument("--case", default=None, help=argparse.SUPPRESS)
     parser.add_argument("--batch", type=int, default=1, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.case:
         print(json.dumps(_run_case(args.case, args.batch, args.repeats)))
         return
-    cases = [(c, args.sequential) for c in ("mujoco_c", "mjx_single") if c in args.cases]
+    cases = [(c, args.sequential) for c in CASES[:-1] if c in args.cases]
     cases += [("mjx_batch", b) for b in args.batches if "mjx_batch" in args.cases]
     rows = []
     for case, batch in cases:
         cmd = [sys.executable, __file__, "--case", case, "--batch", str(batch), "--repeats", str(args.repeats)]
         rows.append(run_case(cmd, args.timeout, {"case": case, "robots": batch}))
-    print(f"{'case':<12} {'robots':>7} {'env-steps/s':>12} {'ms/behaviour':>13} {'compile s':>10}")
+    print(f"{'case':<24} {'robots':>7} {'env-steps/s':>12} {'ms/behaviour':>13} {'compile s':>10}")
     for r in rows:
         if "error" in r:
-            print(f"{r['case']:<12} {r['robots']:>7} {'failed: ' + r['error'][-60:]}")
+            print(f"{r['case']:<24} {r['robots']:>7} {'failed: ' + r['error'][-60:]}")
         else:
-            print(f"{r['case']:<12} {r['robots']:>7} {r['env_steps_per_s']:>12,.0f} {r['ms_per_behaviour']:>13.2f} {r['compile_s']:>10.1f}")
+            print(f"{r['case']:<24} {r['robots']:>7} {r['env_steps_per_s']:>12,.0f} {r['ms_per_behaviour']:>13.2f} {r['compile_s']:>10.1f}")
     if args.out:
         write_results(args.out, rows)
 
