@@ -98,8 +98,8 @@ class RunCheckpoints:
                 print(f"checkpoint {step} is damaged (digest mismatch); trying the previous one")
                 skipped.append(step)
                 continue
-            saved_config = meta["config"]
-            current = json.loads(json.dumps(config_to_dict(runner.config)))
+            saved_config = _what_it_computes(meta["config"])
+            current = _what_it_computes(json.loads(json.dumps(config_to_dict(runner.config))))
             if saved_config != current and not allow_config_change:
                 changed = sorted(_diff(saved_config, current))
                 raise CheckpointError(
@@ -114,6 +114,11 @@ class RunCheckpoints:
             runner.counters = Counters(**meta["counters"])
             return Restored(evaluation=step, skipped=skipped)
         raise CheckpointError("no intact checkpoint to resume from" + (f" (damaged: {skipped})" if skipped else ""))
+
+
+def _what_it_computes(config: dict[str, Any]) -> dict[str, Any]:
+    """A config mapping without ``parallel``: a run may resume on other devices."""
+    return {k: v for k, v in config.items() if k != "parallel"}
 
 
 def _diff(a: Any, b: Any, prefix: str = "") -> list[str]:

@@ -172,6 +172,23 @@ class LoopConfig:
 
 
 @dataclass(frozen=True)
+class ParallelConfig:
+    """Devices a run is spread over (:mod:`rfqd_jax.sharding`).
+
+    ``devices``: how many of this process's devices form the 1-D mesh; 1 (the default) keeps
+    everything on the default device, 0 takes them all. Batched replications shard their
+    seed axis over the mesh (the number of seeds must be a multiple of it); a single run
+    shards the candidate batch of its imagined generations. ``distributed``: call
+    ``jax.distributed.initialize()`` (multi-host; coordinator from the ``JAX_COORDINATOR_ADDRESS``,
+    ``JAX_NUM_PROCESSES`` and ``JAX_PROCESS_ID`` environment variables or cluster auto-detection);
+    each process then runs its share of the seeds on its own devices.
+    """
+
+    devices: int = _rng(0, 65536, 1)
+    distributed: bool = False
+
+
+@dataclass(frozen=True)
 class Config:
     """All settings of one run."""
 
@@ -186,6 +203,7 @@ class Config:
     imagination: ImaginationConfig = ImaginationConfig()
     selection: SelectionConfig = SelectionConfig()
     loop: LoopConfig = LoopConfig()
+    parallel: ParallelConfig = ParallelConfig()
 
 
 def _type_name(tp: Any) -> str:

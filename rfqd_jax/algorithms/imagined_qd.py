@@ -2,7 +2,9 @@
 
 From a copy of the real repertoire, imagined generations run inside one jitted
 ``lax.while_loop`` until ``num_added`` solutions were added (new or improved cells) or
-``max_generations`` were run; no host round trip per generation.
+``max_generations`` were run; no host round trip per generation. With
+``setup.batch_sharding`` each generation's offspring are split over devices before the
+ensemble scores them (the repertoire and the model stay whole on every device).
 
 The optimiser is ``setup.imagination.emitter`` (static): Iso+LineDD offspring of uniformly
 drawn elites (DA-QD, the default), or ``cma_emitters`` CMA-ME emitters
@@ -21,6 +23,7 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
+from jax.sharding import NamedSharding
 
 from rfqd_jax.config import Config, ControllerConfig, ImaginationConfig, ModelConfig, VariationConfig
 from rfqd_jax.model.imagination import Prediction, imagine
@@ -42,9 +45,11 @@ class ImaginationSetup:
     imagination: ImaginationConfig
     ctrl_dt: float
     gait_steps: int
+    batch_sharding: NamedSharding | None = None
+    """How each generation's candidate batch is split over devices (None: left to jit)."""
 
     @classmethod
-    def from_config(cls, config: Config) -> "ImaginationSetup":
+    def from_config(cls, config: Config, batch_sharding: NamedSharding | None = None) -> "ImaginationSetup":
         """Pick the relevant sections of a run config."""
         return cls(
             model=config.model,
@@ -53,6 +58,7 @@ class ImaginationSetup:
             imagination=config.imagination,
             ctrl_dt=config.world.ctrl_dt,
             gait_steps=BehaviourTiming.from_config(config.world).gait_steps,
+            batch_sharding=batch_sharding,
         )
 
 
@@ -65,6 +71,8 @@ def _score_and_add(
     repertoire: Repertoire, offspring: Array, model_state: ModelState, start_state: Array, setup: ImaginationSetup
 ) -> tuple[Repertoire, Array, Prediction]:
     """Predict offspring (B, 36) and add them; returns the repertoire, AddStatus (B,) and the prediction."""
+    if setup.batch_sharding is not None:
+        offspring = jax.lax.with_sharding_constraint(offspring, setup.batch_sharding)
     pred = predict(model_state, offspring, start_state, setup)
     extras = {"disagreement": pred.disagreement, "local_end_pose": pred.final_pose}
     repertoire, status = add(repertoire, offspring, pred.descriptor, pred.fitness, extras, pred.valid)

@@ -50,6 +50,7 @@ from rfqd_jax.qd.metrics import archive_stats
 from rfqd_jax.qd.repertoire import AddStatus, Repertoire, add, is_filled, novelty, repertoire_from_config
 from rfqd_jax.selection.policy import CandidateView, SelectionParams, select
 from rfqd_jax.selection.recovery import recover
+from rfqd_jax.sharding import batch_sharding
 from rfqd_jax.state import STATE_DIM
 from rfqd_jax.types import Array, PRNGKey
 from rfqd_jax.world import World, make_world
@@ -147,7 +148,7 @@ class Runner:
         self.config = config
         self.arena = arenas.build_arena(config.arena, config.seed)
         self.world = world if world is not None else make_world(config, columns=arenas.columns(self.arena))
-        self.setup = ImaginationSetup.from_config(config)
+        self.setup = ImaginationSetup.from_config(config, batch_sharding(config.parallel))
         self.selection = SelectionParams.from_config(config.selection, config.arena.beta)
         self.reset_rule = reset_rule(config.loop.algorithm, config.arena.kind)
         self.arrays = init_arrays(config)

@@ -70,6 +70,7 @@ from rfqd_jax.qd.map_elites import ask
 from rfqd_jax.qd.repertoire import AddStatus, is_filled, novelty
 from rfqd_jax.seed_axis import stack_trees, tree_where, where_seeds
 from rfqd_jax.selection.policy import CandidateView, SelectionParams, select
+from rfqd_jax.sharding import check_divisible, initialize_distributed, mesh_from_config, process_seeds, shard_leading
 from rfqd_jax.selection.recovery import recover
 from rfqd_jax.types import Array, PRNGKey
 from rfqd_jax.world.base import BehaviourResult
@@ -243,9 +244,16 @@ class BatchedRunner:
     Seed ``s`` behaves as ``Runner(replace(config, seed=s))`` (see the module docstring for
     how exactly).
 
+    With ``config.parallel.devices`` other than 1 every array with a seed axis (loop arrays,
+    arenas, MJX data) is split over a 1-D mesh of devices (:mod:`rfqd_jax.sharding`) and the
+    jitted steps run partitioned; S must be a multiple of the device count. With
+    ``parallel.distributed`` the process joins a ``jax.distributed`` job and keeps its
+    contiguous share of ``seeds``.
+
     Attributes:
         config: the shared config (its ``seed`` is ignored).
-        seeds: the S seeds, in row order.
+        seeds: the S seeds (this process's share), in row order.
+        mesh: the devices the seed axis is split over (None: the default device).
         arena: the S arenas stacked (seeded column layouts).
         world: the S robots.
         arrays: the S runs' :class:`LoopArrays` stacked on a leading seed axis.
@@ -256,16 +264,23 @@ class BatchedRunner:
     def __init__(self, config: Config, seeds: list[int]) -> None:
         if not seeds or len(set(seeds)) != len(seeds):
             raise ValueError(f"seeds must be a non-empty list of distinct seeds, got {seeds}")
+        initialize_distributed(config.parallel)
+        seeds = process_seeds(seeds)
+        self.mesh = mesh_from_config(config.parallel)
+        if self.mesh is not None:
+            check_divisible(len(seeds), self.mesh, "seeds")
         configs = [replace(config, seed=s) for s in seeds]
         seed_arenas = [arenas.build_arena(c.arena, c.seed) for c in configs]
         self.config = config
-        self.seeds = list(seeds)
+        self.seeds = seeds
         self.arena = stack_trees(seed_arenas)
-        self.world = make_seed_worlds(config, seed_arenas)
+        self.world = make_seed_worlds(config, seed_arenas, self.mesh)
         self.setup = ImaginationSetup.from_config(config)
         self.selection = SelectionParams.from_config(config.selection, config.arena.beta)
         self.reset_rule = reset_rule(config.loop.algorithm, config.arena.kind)
         self.arrays = stack_trees([init_arrays(c) for c in configs])
+        if self.mesh is not None:
+            self.arena, self.arrays = shard_leading((self.arena, self.arrays), self.mesh)
         self.counters = [Counters() for _ in seeds]
         self.last_train_reports: list[TrainReport] = []
 

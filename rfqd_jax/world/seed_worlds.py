@@ -14,11 +14,13 @@ from typing import Any, Protocol
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh
 from mujoco import mjx
 
 from rfqd_jax import arenas
 from rfqd_jax.config import Config, ControllerConfig, WorldConfig
 from rfqd_jax.seed_axis import stack_trees, where_seeds
+from rfqd_jax.sharding import shard_by_axes, shard_leading
 from rfqd_jax.state import pose_from_qpos
 from rfqd_jax.types import Array
 from rfqd_jax.world.base import BehaviourResult
@@ -91,16 +93,22 @@ class MjxSeedWorlds:
     """S robots on MJX, one vmapped behaviour call for all; each seed's data and scene its own.
 
     Seeds whose arenas differ (seeded column layouts) differ only in geom positions, so
-    those leaves of the model carry the seed axis and the rest is shared.
+    those leaves of the model carry the seed axis and the rest is shared. On a ``mesh`` the
+    seed-axis leaves and the data are split over its devices, the shared leaves replicated.
     """
 
-    def __init__(self, scenes: list[Scene], world: WorldConfig, controller: ControllerConfig) -> None:
+    def __init__(
+        self, scenes: list[Scene], world: WorldConfig, controller: ControllerConfig, mesh: Mesh | None = None
+    ) -> None:
         obstacles = scenes[0].obstacle_geoms
         if any(not np.array_equal(s.obstacle_geoms, obstacles) for s in scenes):
             raise ValueError("the seeds' scenes have different obstacle geoms")
         backends = [_MjxBackend(scene, world, controller) for scene in scenes]
         self._model, model_axes = _stack_models([b.model for b in backends])
         self._reset_data = stack_trees([b.reset_data() for b in backends])
+        if mesh is not None:
+            self._model = shard_by_axes(self._model, model_axes, mesh)
+            self._reset_data = shard_leading(self._reset_data, mesh)
         self.data = self._reset_data
         behaviour = partial(
             execute_behaviour,
@@ -125,9 +133,9 @@ class MjxSeedWorlds:
         self.data = where_seeds(jnp.asarray(mask), self._reset_data, self.data)
 
 
-def make_seed_worlds(config: Config, seed_arenas: list[arenas.Arena]) -> SeedWorlds:
-    """The worlds of ``config.world.backend``, one scene per seed's arena."""
+def make_seed_worlds(config: Config, seed_arenas: list[arenas.Arena], mesh: Mesh | None = None) -> SeedWorlds:
+    """The worlds of ``config.world.backend``, one scene per seed's arena (MJX: split over ``mesh``)."""
     scenes = [build_scene(config.world, config.arena, arenas.columns(a)) for a in seed_arenas]
     if config.world.backend == "mjx":
-        return MjxSeedWorlds(scenes, config.world, config.controller)
+        return MjxSeedWorlds(scenes, config.world, config.controller, mesh)
     return MujocoSeedWorlds(scenes, config.world, config.controller)

@@ -1,0 +1,136 @@
+"""Device meshes and placement: one 1-D mesh, pytrees sharded on their leading axis or replicated.
+
+The work of this package splits along one axis with no communication: the seeds of
+batched replications (:class:`~rfqd_jax.algorithms.replications.BatchedRunner`) and the
+candidate batch of an imagined generation. So a mesh is 1-D (axis :data:`AXIS`) over this
+process's devices; arrays that carry that axis get ``PartitionSpec(AXIS)`` on their leading
+dimension, everything else (model weights shared by the batch, the MJX model) is replicated.
+``jax.jit`` then partitions the vmapped steps itself (GSPMD): no ``shard_map``, no change to
+the numeric code.
+
+Multi-host: :func:`initialize_distributed` joins a ``jax.distributed`` job; each process
+keeps a mesh over its own (addressable) devices and runs its share of the seeds
+(:func:`process_seeds`), since replications never talk to each other.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from typing import Any, TypeVar
+
+import jax
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from rfqd_jax.config import ConfigError, ParallelConfig
+
+AXIS = "batch"
+"""Name of the mesh's only axis: seeds, or candidates of one imagined generation."""
+
+Tree = TypeVar("Tree")
+
+
+def make_mesh(num_devices: int = 0, devices: Sequence[jax.Device] | None = None) -> Mesh:
+    """A 1-D mesh over the first ``num_devices`` of ``devices`` (default: this process's); 0 takes all.
+
+    Raises:
+        ConfigError: more devices asked for than there are (names ``parallel.devices``).
+    """
+    available = list(devices) if devices is not None else jax.local_devices()
+    num = num_devices or len(available)
+    if num > len(available):
+        raise ConfigError(
+            f"parallel.devices: {num} requested but this process has {len(available)} "
+            f"({available[0].platform}); allowed: 0 (all) or 1 to {len(available)}"
+        )
+    return Mesh(np.array(available[:num]), (AXIS,))
+
+
+def mesh_from_config(parallel: ParallelConfig) -> Mesh | None:
+    """The mesh of ``parallel.devices``, or None for one device (nothing is placed)."""
+    if parallel.devices == 1 or (parallel.devices == 0 and jax.local_device_count() == 1):
+        return None
+    return make_mesh(parallel.devices)
+
+
+def batch_sharding(parallel: ParallelConfig) -> NamedSharding | None:
+    """The split of one run's imagined candidate batch over ``parallel.devices`` (None for one device)."""
+    mesh = mesh_from_config(parallel)
+    return None if mesh is None else leading_sharding(mesh)
+
+
+def leading_sharding(mesh: Mesh) -> NamedSharding:
+    """Leading axis split over the mesh, other axes whole."""
+    return NamedSharding(mesh, PartitionSpec(AXIS))
+
+
+def replicated_sharding(mesh: Mesh) -> NamedSharding:
+    """A full copy on every device of the mesh."""
+    return NamedSharding(mesh, PartitionSpec())
+
+
+def shard_leading(tree: Tree, mesh: Mesh) -> Tree:
+    """Every leaf (leading axis N, N a multiple of the mesh size) split on that axis over the mesh."""
+    return jax.device_put(tree, leading_sharding(mesh))
+
+
+def replicate(tree: Tree, mesh: Mesh) -> Tree:
+    """Every leaf copied to every device of the mesh."""
+    return jax.device_put(tree, replicated_sharding(mesh))
+
+
+def shard_by_axes(tree: Tree, axes: Any, mesh: Mesh) -> Tree:
+    """Leaves whose ``vmap`` in-axis (``axes``, a matching tree of 0 / None) is 0 split, the rest replicated."""
+    leaves, treedef = jax.tree_util.tree_flatten(tree)
+    leaf_axes = treedef.flatten_up_to(axes)
+    placed = [shard_leading(x, mesh) if a == 0 else replicate(x, mesh) for x, a in zip(leaves, leaf_axes)]
+    return jax.tree_util.tree_unflatten(treedef, placed)
+
+
+def check_divisible(size: int, mesh: Mesh, what: str) -> None:
+    """Refuse a leading axis of ``size`` that the mesh cannot split evenly.
+
+    Raises:
+        ConfigError: naming ``parallel.devices`` and the device counts that would do.
+    """
+    num = mesh.devices.size
+    if size % num:
+        allowed = [d for d in range(1, size + 1) if size % d == 0 and d <= jax.local_device_count()]
+        raise ConfigError(
+            f"parallel.devices: {num} devices cannot split {size} {what} evenly; "
+            f"allowed: {', '.join(map(str, allowed))}"
+        )
+
+
+def initialize_distributed(parallel: ParallelConfig) -> bool:
+    """Join the ``jax.distributed`` job when ``parallel.distributed``; returns whether it is initialised.
+
+    Must run before any other JAX computation of the process. The coordinator comes from
+    ``JAX_COORDINATOR_ADDRESS`` (host:port of process 0), ``JAX_NUM_PROCESSES`` and
+    ``JAX_PROCESS_ID``; unset ones are left to JAX's cluster auto-detection (SLURM, Open MPI, ...).
+    A second call is a no-op.
+    """
+    if not parallel.distributed:
+        return False
+    if not jax.distributed.is_initialized():
+        env = os.environ
+        jax.distributed.initialize(
+            coordinator_address=env.get("JAX_COORDINATOR_ADDRESS"),
+            num_processes=int(env["JAX_NUM_PROCESSES"]) if "JAX_NUM_PROCESSES" in env else None,
+            process_id=int(env["JAX_PROCESS_ID"]) if "JAX_PROCESS_ID" in env else None,
+        )
+    return True
+
+
+def process_seeds(seeds: Sequence[int]) -> list[int]:
+    """This process's share of ``seeds``: a contiguous block, all of them in a one-process job.
+
+    Raises:
+        ConfigError: the seeds do not split evenly over the processes.
+    """
+    count, index = jax.process_count(), jax.process_index()
+    if len(seeds) % count:
+        raise ConfigError(f"parallel.distributed: {len(seeds)} seeds cannot split evenly over {count} processes")
+    share = len(seeds) // count
+    return list(seeds[index * share : (index + 1) * share])
