@@ -1,0 +1,194 @@
+"""Multi-device checks, run by ``tests/test_sharding.py`` in subprocesses with fake CPU devices.
+
+``python -m tests.sharding_checks CHECK [OUT]`` runs one check under the XLA_FLAGS its caller
+set (``--xla_force_host_platform_device_count=4``) and fails with an assertion if results
+on the mesh differ from results on one device; ``distributed`` writes its rows as JSON to OUT.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from dataclasses import replace
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rfqd_jax.algorithms.imagined_qd import ImaginationSetup, imagined_repertoire, predict
+from rfqd_jax.algorithms.loop import Runner, init_arrays
+from rfqd_jax.algorithms.replications import BatchedRunner
+from rfqd_jax.config import Config, ConfigError, ParallelConfig, load_config
+from rfqd_jax.model.training import init_model_state
+from rfqd_jax.qd.repertoire import add
+from rfqd_jax.sharding import AXIS, batch_sharding, make_mesh, process_seeds, shard_leading
+from rfqd_jax.state import STATE_DIM
+from tests.test_checkpoint import TINY
+
+SEEDS = [0, 1, 2, 3]
+SMALL_CIRCLE = ["arena.radius=0.4", "arena.reset_margin=0.15"]
+MODEL_FIELDS = {"disagreement": 3e-2}
+"""Row fields that come from the model, with their relative tolerance (see :func:`check_batched_rf_qd`)."""
+
+_TRACES = {"count": 0}
+
+
+def _count_traces(event: str, duration: float, **kwargs: object) -> None:
+    if event == "/jax/core/compile/jaxpr_trace_duration":
+        _TRACES["count"] += 1
+
+
+jax.monitoring.register_event_duration_secs_listener(_count_traces)
+
+
+def _config(*extra: str) -> Config:
+    return load_config(overrides=TINY + SMALL_CIRCLE + list(extra))
+
+
+def _assert_split(array: jax.Array, devices: int) -> None:
+    """``array`` is split over ``devices`` devices on its leading axis."""
+    assert array.sharding.spec == jax.sharding.PartitionSpec(AXIS), array.sharding
+    shards = array.addressable_shards
+    assert len({s.device for s in shards}) == devices
+    assert all(s.data.shape[0] == array.shape[0] // devices for s in shards)
+
+
+def _raises_config_error(fn: object, match: str) -> None:
+    try:
+        fn()
+    except ConfigError as err:
+        assert match in str(err), err
+        return
+    raise AssertionError(f"no ConfigError ({match})")
+
+
+def check_imagination() -> None:
+    """A candidate batch split over 4 devices predicts bit for bit what one device does."""
+    assert jax.device_count() == 4
+    mesh = make_mesh(4)
+    assert mesh.devices.size == 4 and make_mesh(2).devices.size == 2
+    _raises_config_error(lambda: make_mesh(5), "parallel.devices: 5 requested")
+    config = _config("imagination.batch_size=64", "imagination.max_generations=3", "imagination.num_added=1000")
+    arrays = init_arrays(config)
+    model_state = init_model_state(jax.random.key(3), config.model)
+    start = jnp.zeros(STATE_DIM).at[0].set(0.13).at[3].set(1.0)
+    params = jax.random.uniform(jax.random.key(1), (64, 36))
+    plain, split = ImaginationSetup.from_config(config), ImaginationSetup.from_config(config, batch_sharding(config.parallel))
+    assert split.batch_sharding is None  # parallel.devices defaults to 1
+    split = ImaginationSetup.from_config(config, batch_sharding(ParallelConfig(devices=4)))
+    expected = predict(model_state, params, start, plain)
+    got = predict(model_state, shard_leading(params, mesh), start, plain)
+    _assert_split(got.final_pose, 4)
+    for a, b in zip(jax.tree_util.tree_leaves(expected), jax.tree_util.tree_leaves(got)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # QD in imagination with the offspring constrained to the mesh: the same repertoire
+    genotypes = jax.random.uniform(jax.random.key(7), (16, 36))
+    seeded = predict(model_state, genotypes, start, plain)
+    extras = {"disagreement": seeded.disagreement, "local_end_pose": seeded.final_pose}
+    real = add(arrays.real, genotypes, seeded.descriptor, seeded.fitness, extras, seeded.valid)[0]
+    ref = imagined_repertoire(jax.random.key(5), real, model_state, start, plain)
+    out = imagined_repertoire(jax.random.key(5), real, model_state, start, split)
+    assert int(ref[2]) == 3 and int(ref[1]) > 0
+    for a, b in zip(jax.tree_util.tree_leaves(ref), jax.tree_util.tree_leaves(out)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    text = imagined_repertoire.lower(jax.random.key(5), real, model_state, start, split).as_text()
+    assert "sharding_constraint" in text or "Sharding" in text
+    # the sequential loop with parallel.devices=4 shards its imagination and runs the same
+    rows = {}
+    for devices in (1, 4):
+        runner = Runner(_config("arena.beta=0.1", f"parallel.devices={devices}"))
+        rows[devices] = [runner.step() for _ in range(10)]
+    assert runner.setup.batch_sharding is not None and rows[4][-1]["refills"] == 1
+    assert rows[4] == rows[1]
+
+
+def _batched(devices: int, steps: int, *extra: str) -> tuple[BatchedRunner, list[list[dict]]]:
+    runner = BatchedRunner(_config(f"parallel.devices={devices}", *extra), SEEDS)
+    return runner, [runner.step() for _ in range(steps)]
+
+
+def _assert_sharded_runner(runner: BatchedRunner) -> None:
+    arrays = runner.arrays
+    for leaf in (arrays.real.genotypes, arrays.buffer.inputs, arrays.candidates.params, arrays.key, arrays.last_collided):
+        _assert_split(leaf, 4)
+    for leaf in jax.tree_util.tree_leaves(arrays.model_state.params):
+        _assert_split(leaf, 4)
+    _assert_split(runner.arena.column_centres, 4)
+
+
+def check_batched_vanilla() -> None:
+    """Vanilla-QD, C worlds: 4 seeds split over 4 devices give the rows of one device bit for bit."""
+    _raises_config_error(lambda: BatchedRunner(_config("parallel.devices=4"), [0, 1, 2]), "allowed: 1, 3")
+    _raises_config_error(lambda: BatchedRunner(_config("parallel.devices=8"), SEEDS), "8 requested")
+    one, expected = _batched(1, 12, "loop.algorithm=vanilla_qd")
+    four, rows = _batched(4, 12, "loop.algorithm=vanilla_qd")
+    assert rows == expected
+    assert four.mesh is not None and one.mesh is None
+    _assert_sharded_runner(four)
+    np.testing.assert_array_equal(np.asarray(four.arrays.real.genotypes), np.asarray(one.arrays.real.genotypes))
+    assert any(r["resets"] > 0 for r in rows[-1])  # the per-seed reset ran on the mesh
+
+
+def check_batched_rf_qd() -> None:
+    """RF-QD, C worlds: on 4 devices every decision and world outcome as on one; no recompilation.
+
+    The models' weights are not bit-equal: XLA rounds the Adam steps of 4 seeds vmapped on
+    one device differently from 4 partitions of one seed each (as it rounds a vmapped step
+    differently from an unbatched one, ``tests/algorithms/test_replications.py``), and
+    Adam's normalised steps carry the bits up: measured here, the largest weight difference
+    is 6e-4 of the largest weight after the first training, 2e-2 after the third. So the
+    predicted disagreement is compared with a relative tolerance, everything else exactly.
+    """
+    extra = ("arena.beta=0.1", "loop.retrain_every=3")
+    _, expected = _batched(1, 18, *extra)
+    runner, rows = _batched(4, 12, *extra)
+    before, refills, retrains = _TRACES["count"], sum(c.refills for c in runner.counters), runner.counters[0].retrains
+    rows += [runner.step() for _ in range(6)]
+    assert _TRACES["count"] == before, "recompiled after warm-up"
+    assert runner.counters[0].retrains > retrains and sum(c.refills for c in runner.counters) > refills
+    _assert_sharded_runner(runner)
+    for evaluation, (got, want) in enumerate(zip(rows, expected)):
+        for s, (row, ref) in enumerate(zip(got, want)):
+            for key, value in ref.items():
+                if key in MODEL_FIELDS:
+                    assert math.isclose(row[key], value, rel_tol=MODEL_FIELDS[key]), (evaluation, s, key, row[key], value)
+                else:
+                    assert row[key] == value, (evaluation, s, key, row[key], value)
+    modes = {r["mode"] for rs in rows for r in rs}
+    assert {"random", "candidate", "recovery"} <= modes, modes
+
+
+def check_batched_mjx() -> None:
+    """Vanilla-QD on MJX: the per-seed data and model split over 4 devices, rows as on one device."""
+    extra = ("world.backend=mjx", "arena.kind=room", "arena.num_columns=1", "loop.algorithm=vanilla_qd", "loop.random_init=2")
+    _, expected = _batched(1, 3, *extra)
+    runner, rows = _batched(4, 3, *extra)
+    _assert_split(runner.world.data.qpos, 4)
+    _assert_sharded_runner(runner)
+    for got, want in zip(rows, expected):
+        for row, ref in zip(got, want):
+            assert row.keys() == ref.keys()
+            for key, value in ref.items():
+                if isinstance(value, float):
+                    assert math.isclose(row[key], value, rel_tol=1e-5, abs_tol=1e-6), (key, row[key], value)
+                else:
+                    assert row[key] == value, (key, row[key], value)
+
+
+def check_distributed(out: str) -> None:
+    """One process of a 2-process ``jax.distributed`` job: its 2 seeds over its 2 devices, rows to ``out``."""
+    config = _config("loop.algorithm=vanilla_qd", "parallel.devices=0", "parallel.distributed=true")
+    runner = BatchedRunner(config, SEEDS)
+    assert jax.process_count() == 2 and jax.device_count() == 4 and jax.local_device_count() == 2
+    assert runner.seeds == process_seeds(SEEDS) == SEEDS[2 * jax.process_index() : 2 * jax.process_index() + 2]
+    _assert_split(runner.arrays.real.genotypes, 2)
+    rows = [runner.step() for _ in range(10)]
+    with open(out, "w") as fh:
+        json.dump(rows, fh)
+
+
+if __name__ == "__main__":
+    name = sys.argv[1]
+    globals()[f"check_{name}"](*sys.argv[2:])
+    print(f"ok {name}")
