@@ -51,6 +51,10 @@ def test_parallel_config_is_validated():
         load_config(overrides=["parallel.devices=-1"])
     with pytest.raises(ConfigError, match="parallel.distributed: expected true or false"):
         load_config(overrides=["parallel.distributed=2"])
+    from rfqd_jax.algorithms.loop import Runner
+
+    with pytest.raises(ConfigError, match="parallel.distributed: one run does not span hosts"):
+        Runner(load_config(overrides=["parallel.distributed=true"]))
 
 
 def test_imagination_split_over_four_devices_equals_one_device():

@@ -41,7 +41,7 @@ from rfqd_jax.algorithms.candidates import (
 from rfqd_jax.algorithms.counters import Counters
 from rfqd_jax.algorithms.imagined_qd import ImaginationSetup, imagined_repertoire, predict
 from rfqd_jax.algorithms.resets import needs_reset, reset_rule
-from rfqd_jax.config import Config
+from rfqd_jax.config import Config, ConfigError
 from rfqd_jax.controller import NUM_PARAMS
 from rfqd_jax.model.replay_buffer import ReplayBuffer, add_trajectory, init_buffer
 from rfqd_jax.model.training import ModelState, init_model_state, train
@@ -145,6 +145,8 @@ class Runner:
     """Holds a run's world, arena and state, and executes one real evaluation per step."""
 
     def __init__(self, config: Config, world: World | None = None) -> None:
+        if config.parallel.distributed:
+            raise ConfigError("parallel.distributed: one run does not span hosts (BatchedRunner's seeds do); allowed: false")
         self.config = config
         self.arena = arenas.build_arena(config.arena, config.seed)
         self.world = world if world is not None else make_world(config, columns=arenas.columns(self.arena))
