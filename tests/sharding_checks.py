@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import math
 import sys
-from dataclasses import replace
 
 import jax
 import jax.numpy as jnp
