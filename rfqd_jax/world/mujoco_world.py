@@ -51,7 +51,7 @@ class MujocoWorld:
         self._obstacles = scene.obstacle_geoms
         self._world = world
         self._timing = BehaviourTiming.from_config(world)
-        self._host = jax.devices("cpu")[0]
+        self._host = jax.local_devices(backend="cpu")[0]
         self._targets = jax.jit(
             lambda p: target_trajectory(p, self._timing.gait_steps, world.ctrl_dt, controller)
         )
