@@ -71,7 +71,7 @@ def test_batched_rf_qd_on_four_devices_equals_one_device_without_recompiling():
 
 
 @pytest.mark.slow
-def test_batched_mjx_on_four_devices_equals_one_device():
+def test_batched_mjx_runs_split_over_four_devices():
     _check("batched_mjx", timeout=600)
 
 
@@ -81,6 +81,7 @@ def _free_port() -> int:
         return sock.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_two_processes_of_a_distributed_job_split_the_seeds(tmp_path: Path):
     """2 local processes of 2 CPU devices each join one job and run 2 seeds each, as one process runs 4."""
     port = _free_port()
