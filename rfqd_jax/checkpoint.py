@@ -3,9 +3,11 @@
 A checkpoint at evaluation ``n`` holds the device state (:class:`LoopArrays`: archive,
 candidate buffer, model and optimiser, replay buffer; the RNG key as ``key_data``), the
 world's simulator state, and a JSON of the Python side (counters, the resolved config, a
-SHA-256 of every array). Orbax writes to a temporary directory and renames it when complete,
-so a run killed mid-save leaves only complete checkpoints; on restore the digest is
-recomputed and a damaged checkpoint is reported and skipped for the previous one.
+SHA-256 of every array and one of the JSON side). A batched run (:class:`BatchedRunner`)
+saves the same with a leading seed axis on every array, one counters mapping per seed and
+its seeds. Orbax writes to a temporary directory and renames it when complete, so a run
+killed mid-save leaves only complete checkpoints; on restore both digests are recomputed and
+a damaged checkpoint is reported and skipped for the previous one.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import orbax.checkpoint as ocp
 
 from rfqd_jax.algorithms.counters import Counters
 from rfqd_jax.algorithms.loop import LoopArrays, Runner
+from rfqd_jax.algorithms.replications import BatchedRunner
 from rfqd_jax.config import config_to_dict
 
 
@@ -52,8 +55,32 @@ class Restored:
     skipped: list[int]
 
 
+AnyRunner = Runner | BatchedRunner
+"""A sequential run or batched replications (S seeds, one checkpoint for all)."""
+
+
+def _evaluation(runner: AnyRunner) -> int:
+    return runner.evaluation if isinstance(runner, BatchedRunner) else runner.counters.evaluations
+
+
+def _python_state(runner: AnyRunner) -> dict[str, Any]:
+    """The JSON side: the config, the counters (one mapping per seed for a batched run), the seeds."""
+    state: dict[str, Any] = {"config": config_to_dict(runner.config)}
+    if isinstance(runner, BatchedRunner):
+        return {**state, "counters": [c.as_dict() for c in runner.counters], "seeds": runner.seeds}
+    return {**state, "counters": runner.counters.as_dict()}
+
+
+def _json_digest(state: dict[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(state, sort_keys=True).encode()).hexdigest()
+
+
+class _Damaged(Exception):
+    """A checkpoint that cannot be trusted (the reason is the message)."""
+
+
 class RunCheckpoints:
-    """Keep-last-N checkpoints of one run directory."""
+    """Keep-last-N checkpoints of one run directory (a sequential run or batched replications)."""
 
     def __init__(self, run_dir: Path, keep: int) -> None:
         options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True, enable_async_checkpointing=False)
@@ -63,57 +90,86 @@ class RunCheckpoints:
         """Evaluations at which complete checkpoints exist, oldest first."""
         return sorted(self._manager.all_steps())
 
-    def save(self, runner: Runner) -> None:
+    def save(self, runner: AnyRunner) -> None:
         """Checkpoint ``runner`` at its current evaluation (blocking until written)."""
         tree = _to_saveable(runner.arrays, runner.world.get_state())
-        meta = {
-            "counters": runner.counters.as_dict(),
-            "config": config_to_dict(runner.config),
-            "digest": _digest(tree),
-        }
-        step = runner.counters.evaluations
-        self._manager.save(step, args=ocp.args.Composite(state=ocp.args.StandardSave(tree), meta=ocp.args.JsonSave(meta)), force=True)
+        python = _python_state(runner)
+        meta = {**python, "digest": _digest(tree), "python_digest": _json_digest(python)}
+        args = ocp.args.Composite(state=ocp.args.StandardSave(tree), meta=ocp.args.JsonSave(meta))
+        self._manager.save(_evaluation(runner), args=args, force=True)
         self._manager.wait_until_finished()
 
-    def restore(self, runner: Runner, allow_config_change: bool = False) -> Restored:
+    def restore(self, runner: AnyRunner, allow_config_change: bool = False) -> Restored:
         """Load the newest intact checkpoint into ``runner``.
 
         Raises:
-            CheckpointError: no checkpoint, every checkpoint damaged, or the checkpoint's config
-                differs from ``runner.config`` (unless ``allow_config_change``).
+            CheckpointError: no checkpoint, every checkpoint damaged, a checkpoint of other
+                seeds (or of a batched run into a sequential one and back), or the
+                checkpoint's config differs from ``runner.config`` (unless ``allow_config_change``).
         """
         template = _to_saveable(runner.arrays, runner.world.get_state())
         skipped: list[int] = []
         for step in reversed(self.steps()):
             try:
-                loaded = self._manager.restore(
-                    step, args=ocp.args.Composite(state=ocp.args.StandardRestore(template), meta=ocp.args.JsonRestore())
-                )
-            except Exception as err:  # orbax/tensorstore raise many kinds on damaged files
-                print(f"checkpoint {step} is damaged ({type(err).__name__}); trying the previous one")
+                python, tree = self._load(step, template, runner, allow_config_change)
+            except _Damaged as err:
+                print(f"checkpoint {step} is damaged ({err}); trying the previous one")
                 skipped.append(step)
                 continue
-            meta, tree = loaded["meta"], loaded["state"]
-            if _digest(tree) != meta.get("digest"):
-                print(f"checkpoint {step} is damaged (digest mismatch); trying the previous one")
-                skipped.append(step)
-                continue
-            saved_config = meta["config"]
-            current = json.loads(json.dumps(config_to_dict(runner.config)))
-            if saved_config != current and not allow_config_change:
-                changed = sorted(_diff(saved_config, current))
-                raise CheckpointError(
-                    f"the run was started with a different config (changed: {', '.join(changed)}); "
-                    "pass --allow-config-change to resume anyway"
-                )
             arrays = tree["arrays"]
             runner.arrays = jax.tree_util.tree_map(jax.numpy.asarray, arrays).replace(
                 key=jax.random.wrap_key_data(jax.numpy.asarray(arrays.key))
             )
             runner.world.set_state(tree["world"])
-            runner.counters = Counters(**meta["counters"])
+            if isinstance(runner, BatchedRunner):
+                runner.counters = [Counters(**c) for c in python["counters"]]
+            else:
+                runner.counters = Counters(**python["counters"])
             return Restored(evaluation=step, skipped=skipped)
         raise CheckpointError("no intact checkpoint to resume from" + (f" (damaged: {skipped})" if skipped else ""))
+
+    def _load(
+        self, step: int, template: dict[str, Any], runner: AnyRunner, allow_config_change: bool
+    ) -> tuple[dict[str, Any], dict[str, Any]]:
+        """The verified JSON side and arrays of checkpoint ``step``.
+
+        Raises:
+            _Damaged: unreadable, or a digest that does not match.
+            CheckpointError: intact, but not a checkpoint of ``runner``'s seeds and config.
+        """
+        try:
+            meta = self._manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+            python = {key: meta[key] for key in ("config", "counters", "seeds") if key in meta}
+        except Exception as err:  # orbax/tensorstore raise many kinds on damaged files
+            raise _Damaged(type(err).__name__) from err
+        # Checkpoints written before python_digest existed carry only the array digest.
+        if meta.get("python_digest", _json_digest(python)) != _json_digest(python):
+            raise _Damaged("digest mismatch")
+        _check_belongs(python, runner, allow_config_change)
+        try:
+            tree = self._manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(template)))["state"]
+        except Exception as err:
+            raise _Damaged(type(err).__name__) from err
+        if _digest(tree) != meta.get("digest"):
+            raise _Damaged("digest mismatch")
+        return python, tree
+
+
+def _check_belongs(python: dict[str, Any], runner: AnyRunner, allow_config_change: bool) -> None:
+    """Raise :class:`CheckpointError` if the checkpoint is of other seeds or another config."""
+    batched = isinstance(runner, BatchedRunner)
+    if batched and python.get("seeds") != runner.seeds:
+        found = python.get("seeds", "of a single-seed run")
+        raise CheckpointError(f"the checkpoint holds seeds {found}, not {runner.seeds}")
+    if not batched and "seeds" in python:
+        raise CheckpointError(f"the checkpoint holds batched replications of seeds {python['seeds']}")
+    current = json.loads(json.dumps(config_to_dict(runner.config)))
+    if python["config"] != current and not allow_config_change:
+        changed = sorted(_diff(python["config"], current))
+        raise CheckpointError(
+            f"the run was started with a different config (changed: {', '.join(changed)}); "
+            "pass --allow-config-change to resume anyway"
+        )
 
 
 def _diff(a: Any, b: Any, prefix: str = "") -> list[str]:

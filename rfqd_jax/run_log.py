@@ -1,4 +1,9 @@
-"""A run directory's logs: the resolved config, a metrics CSV and TensorBoard scalars."""
+"""A run directory's logs: the resolved config, a metrics CSV and TensorBoard scalars.
+
+Batched replications (``train --seeds``) share one directory: ``seeds.yaml`` lists the seeds,
+``config.yaml`` and ``checkpoints/`` are the batch's, and seed ``s`` writes the files of a
+sequential run to :func:`seed_dir` ``(run_dir, s)``.
+"""
 
 from __future__ import annotations
 
@@ -19,6 +24,31 @@ SCALARS = ("qd_score", "coverage", "num_filled", "steps_outside", "resets", "rec
 def write_config(config: Config, run_dir: Path) -> None:
     """``config.yaml``: every setting of the run, defaults included."""
     (run_dir / "config.yaml").write_text(yaml.safe_dump(config_to_dict(config), sort_keys=False))
+
+
+def seed_dir(run_dir: Path, seed: int) -> Path:
+    """Where seed ``seed`` of batched replications in ``run_dir`` writes its run files."""
+    return Path(run_dir) / f"seed{seed}"
+
+
+def write_seeds(run_dir: Path, seeds: list[int]) -> None:
+    """``seeds.yaml``: marks ``run_dir`` as batched replications of ``seeds``."""
+    (Path(run_dir) / "seeds.yaml").write_text(yaml.safe_dump({"seeds": list(seeds)}))
+
+
+def read_seeds(run_dir: Path) -> list[int] | None:
+    """The seeds of batched replications in ``run_dir``; None if it holds no batched run.
+
+    Raises:
+        ValueError: ``seeds.yaml`` exists but is not a list of seeds.
+    """
+    path = Path(run_dir) / "seeds.yaml"
+    if not path.exists():
+        return None
+    try:
+        return [int(s) for s in yaml.safe_load(path.read_text())["seeds"]]
+    except (yaml.YAMLError, KeyError, TypeError, ValueError) as err:
+        raise ValueError(f"{path} is damaged ({type(err).__name__})") from err
 
 
 class MetricsLog:

@@ -24,3 +24,8 @@ def tree_where(cond: Array, new: Tree, old: Tree) -> Tree:
 
 where_seeds = jax.jit(jax.vmap(tree_where))
 """Per seed, ``new`` where ``mask`` (S,) else ``old``: ``where_seeds(mask, new, old)`` on trees of leading axis S."""
+
+
+def take_seed(tree: Tree, index: int) -> Tree:
+    """Seed ``index``'s slice of a pytree of leading axis S (static fields kept)."""
+    return jax.tree_util.tree_map(lambda leaf: leaf[index], tree)

@@ -8,6 +8,12 @@ kept), ``archive.npz`` and the plots ``archive.png``, ``trajectory.png`` and ``c
 ``--resume RUN_DIR`` continues a run from its newest intact checkpoint, exactly as the
 uninterrupted run would have gone on. An invalid config prints one line naming the key and
 what is allowed, and exits with status 2.
+
+``--seeds SPEC`` (e.g. ``0-9`` or ``0,3,7``) runs those seeds as batched replications in one
+process (:class:`~rfqd_jax.algorithms.replications.BatchedRunner`): seed ``s`` writes the
+files of a sequential run of ``seed=s`` to ``RUN_DIR/seed<s>/``; ``RUN_DIR`` holds the
+shared ``config.yaml``, ``seeds.yaml`` and one ``checkpoints/`` for all seeds.
+``--resume RUN_DIR`` continues such a run too (its seeds are read from ``seeds.yaml``).
 """
 
 from __future__ import annotations
@@ -16,12 +22,21 @@ import argparse
 import os
 import signal
 import sys
+from dataclasses import replace
 from importlib import resources
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
 
 from rfqd_jax.config import Config, ConfigError, load_config
 
+if TYPE_CHECKING:
+    from rfqd_jax.arenas import Arena
+    from rfqd_jax.qd.repertoire import Repertoire
+
 EXIT_CONFIG_ERROR = 2
+MAX_SEED = 2**31 - 1
 
 
 def default_config_path() -> str:
@@ -36,8 +51,54 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue the run in RUN_DIR")
     parser.add_argument("--allow-config-change", action="store_true", help="resume even if the config differs")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar (logs only)")
+    parser.add_argument(
+        "--seeds", default=None, metavar="SPEC",
+        help="batched replications: run these seeds in one process, e.g. 0-9 or 0,3,7 (comma-separated "
+        "seeds and FIRST-LAST ranges); seed s writes RUN_DIR/seed<s>/; the config's seed is ignored",
+    )
     parser.add_argument("overrides", nargs="*", help="KEY=VALUE settings, e.g. loop.budget=200 arena.kind=room")
     return parser.parse_args(argv)
+
+
+def parse_seeds(spec: str) -> list[int]:
+    """The seeds of a ``--seeds`` SPEC, in the order given.
+
+    Raises:
+        ValueError: not comma-separated seeds and FIRST-LAST ranges of distinct seeds in [0, 2**31 - 1].
+    """
+    seeds: list[int] = []
+    for piece in spec.split(","):
+        first, sep, last = piece.strip().partition("-")
+        try:
+            lo, hi = int(first), int(last if sep else first)
+        except ValueError:
+            raise ValueError(f"--seeds: {piece.strip()!r} is not a seed or a FIRST-LAST range (e.g. 0-9 or 0,3,7)") from None
+        if not 0 <= lo <= hi <= MAX_SEED:
+            raise ValueError(f"--seeds: {piece.strip()!r} is out of range; seeds are in [0, {MAX_SEED}], FIRST <= LAST")
+        seeds.extend(range(lo, hi + 1))
+    repeated = sorted({s for s in seeds if seeds.count(s) > 1})
+    if repeated:
+        raise ValueError(f"--seeds: seed {repeated[0]} is given twice")
+    return seeds
+
+
+def batch_seeds(args: argparse.Namespace) -> list[int] | None:
+    """The seeds of a batched run (``--seeds``, or those of the run to resume); None for one seed.
+
+    Raises:
+        ValueError: a bad ``--seeds``, or one that contradicts the run to resume.
+    """
+    from rfqd_jax.run_log import read_seeds
+
+    seeds = parse_seeds(args.seeds) if args.seeds is not None else None
+    if args.resume is None:
+        return seeds
+    stored = read_seeds(Path(args.resume))
+    if stored is None and seeds is not None:
+        raise ValueError(f"--seeds: {args.resume} does not hold batched replications; resume it without --seeds")
+    if stored is not None and seeds not in (None, stored):
+        raise ValueError(f"--seeds: {args.resume} holds seeds {stored}; resume it without --seeds")
+    return stored
 
 
 def resolve_config(args: argparse.Namespace) -> Config:
@@ -67,10 +128,9 @@ def run(config: Config, progress: bool = True, resume: bool = False, allow_confi
     """Execute (or continue) the run of ``config``; returns its run directory."""
     from tqdm import tqdm
 
-    from rfqd_jax import plots
     from rfqd_jax.algorithms.loop import Runner
     from rfqd_jax.checkpoint import CheckpointError, RunCheckpoints
-    from rfqd_jax.run_log import MetricsLog, read_metrics, save_archive, truncate_metrics, write_config
+    from rfqd_jax.run_log import MetricsLog, read_metrics, truncate_metrics, write_config
 
     run_dir = Path(config.loop.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -111,16 +171,104 @@ def run(config: Config, progress: bool = True, resume: bool = False, allow_confi
         checkpoints.save(runner)
     if stop.requested:
         print(f"stopped at evaluation {runner.counters.evaluations}; continue with --resume {run_dir}")
-    save_archive(runner.arrays.real, run_dir / "archive.npz")
-    plots.archive_heatmap(runner.arrays.real, run_dir / "archive.png", title=config.loop.algorithm)
-    plots.trajectory(rows, runner.arena, run_dir / "trajectory.png", title=f"{config.loop.algorithm}, {config.arena.kind}")
+    _write_results(config, run_dir, runner.arrays.real, runner.arena, rows)
+    return run_dir
+
+
+def _write_results(config: Config, run_dir: Path, real: Repertoire, arena: Arena, rows: list[dict[str, Any]]) -> None:
+    """A finished (or stopped) run's ``archive.npz`` and plots."""
+    from rfqd_jax import plots
+    from rfqd_jax.run_log import save_archive
+
+    save_archive(real, run_dir / "archive.npz")
+    plots.archive_heatmap(real, run_dir / "archive.png", title=config.loop.algorithm)
+    plots.trajectory(rows, arena, run_dir / "trajectory.png", title=f"{config.loop.algorithm}, {config.arena.kind}")
     plots.curves(rows, run_dir / "curves.png")
+
+
+def seed_config(config: Config, run_dir: Path, seed: int) -> Config:
+    """The config a sequential run of seed ``seed`` into its batched ``seed_dir`` would have."""
+    from rfqd_jax.run_log import seed_dir
+
+    return replace(config, seed=seed, loop=replace(config.loop, run_dir=str(seed_dir(run_dir, seed))))
+
+
+def run_batched(
+    config: Config, seeds: list[int], progress: bool = True, resume: bool = False, allow_config_change: bool = False
+) -> Path:
+    """Execute (or continue) ``seeds`` of ``config`` as batched replications; returns the run directory.
+
+    Seed ``s``'s directory receives the files :func:`run` writes for ``seed=s``; the run
+    directory holds the shared ``config.yaml``, ``seeds.yaml`` and the checkpoints of all seeds.
+    """
+    from tqdm import tqdm
+
+    from rfqd_jax.algorithms.replications import BatchedRunner
+    from rfqd_jax.checkpoint import CheckpointError, RunCheckpoints
+    from rfqd_jax.run_log import MetricsLog, read_metrics, read_seeds, seed_dir, truncate_metrics, write_config, write_seeds
+    from rfqd_jax.seed_axis import take_seed
+
+    run_dir = Path(config.loop.run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    dirs = [seed_dir(run_dir, s) for s in seeds]
+    runner = BatchedRunner(config, seeds)
+    checkpoints = RunCheckpoints(run_dir, config.loop.keep_checkpoints)
+    rows: list[list[dict[str, Any]]] = [[] for _ in seeds]
+    held = checkpoints.steps() or read_seeds(run_dir) is not None or (run_dir / "metrics.csv").exists()
+    if not resume and (held or any((d / "metrics.csv").exists() for d in dirs)):
+        raise CheckpointError(f"{run_dir} already holds a run: continue it with --resume {run_dir} or pick another --run-dir")
+    if resume:
+        restored = checkpoints.restore(runner, allow_config_change)
+        for d, seed_rows in zip(dirs, rows):
+            truncate_metrics(d, restored.evaluation)
+            seed_rows.extend(read_metrics(d) if (d / "metrics.csv").exists() else [])
+        print(f"resuming {run_dir} at evaluation {restored.evaluation} ({len(seeds)} seeds)")
+    write_config(config, run_dir)
+    write_seeds(run_dir, seeds)
+    for s, d in zip(seeds, dirs):
+        d.mkdir(exist_ok=True)
+        write_config(seed_config(config, run_dir, s), d)
+    logs: list[MetricsLog] = []
+    stop = _StopRequest()
+    bar = tqdm(total=config.loop.budget, initial=runner.evaluation, unit="eval", disable=not progress, dynamic_ncols=True)
+    try:
+        while not runner.done and not stop.requested:
+            step = [{k: v for k, v in row.items() if k != "seed"} for row in runner.step()]
+            logs = logs or [MetricsLog(d, list(step[0])) for d in dirs]
+            for log, seed_rows, row in zip(logs, rows, step):
+                log.append(row)
+                seed_rows.append(row)
+            bar.update(1)
+            if runner.evaluation % config.loop.checkpoint_every == 0:
+                checkpoints.save(runner)
+            if runner.evaluation % config.loop.log_every == 0 or runner.done:
+                bar.set_postfix(
+                    seeds=len(seeds), cov=f"{100 * np.mean([r['coverage'] for r in step]):.1f}%",
+                    qd=f"{np.mean([r['qd_score'] for r in step]):.0f}",
+                    **{k: sum(r[k] for r in step) for k in ("steps_outside", "resets", "recovery_steps")},
+                )
+    finally:
+        bar.close()
+        for log in logs:
+            log.close()
+    if runner.evaluation not in checkpoints.steps():
+        checkpoints.save(runner)
+    if stop.requested:
+        print(f"stopped at evaluation {runner.evaluation}; continue with --resume {run_dir}")
+    for i, (s, d) in enumerate(zip(seeds, dirs)):
+        real, arena = take_seed(runner.arrays.real, i), take_seed(runner.arena, i)
+        _write_results(seed_config(config, run_dir, s), d, real, arena, rows[i])
     return run_dir
 
 
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point; returns the exit status."""
     args = parse_args(argv)
+    try:
+        seeds = batch_seeds(args)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_CONFIG_ERROR
     try:
         config = resolve_config(args)
         from rfqd_jax.world.timing import BehaviourTiming
@@ -133,7 +281,11 @@ def main(argv: list[str] | None = None) -> int:
 
     progress = not args.no_progress and (sys.stderr.isatty() or os.environ.get("RFQD_PROGRESS") == "1")
     try:
-        run_dir = run(config, progress, resume=args.resume is not None, allow_config_change=args.allow_config_change)
+        resume, allow = args.resume is not None, args.allow_config_change
+        if seeds is None:
+            run_dir = run(config, progress, resume=resume, allow_config_change=allow)
+        else:
+            run_dir = run_batched(config, seeds, progress, resume=resume, allow_config_change=allow)
     except CheckpointError as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_CONFIG_ERROR

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from rfqd_jax.algorithms.loop import Runner
+from rfqd_jax.algorithms.replications import BatchedRunner
 from rfqd_jax.checkpoint import CheckpointError, RunCheckpoints
 from rfqd_jax.config import load_config
 
@@ -75,3 +76,53 @@ def test_resume_with_another_config_is_refused(tmp_path: Path):
 def test_no_checkpoint_is_an_error(tmp_path: Path):
     with pytest.raises(CheckpointError, match="no intact checkpoint"):
         RunCheckpoints(tmp_path, keep=1).restore(_runner())
+
+
+def _batched(*extra: str, seeds: tuple[int, ...] = (0, 1)) -> BatchedRunner:
+    return BatchedRunner(load_config(overrides=TINY + ["arena.radius=0.4", *extra]), list(seeds))
+
+
+def test_batched_restore_continues_exactly(tmp_path: Path):
+    """Stacked arrays, per-seed counters and worlds: the resumed seeds go on as the uninterrupted ones."""
+    runner = _batched()
+    for _ in range(12):
+        runner.step()
+    store = RunCheckpoints(tmp_path, keep=2)
+    store.save(runner)
+    expected = [runner.step() for _ in range(8)]
+    fresh = _batched()
+    assert store.restore(fresh).evaluation == 12
+    assert [c.evaluations for c in fresh.counters] == [12, 12]
+    assert [fresh.step() for _ in range(8)] == expected
+    assert expected[-1][0]["resets"] + expected[-1][0]["recovery_steps"] > 0  # the worlds' states mattered
+    np.testing.assert_array_equal(np.asarray(fresh.arrays.real.genotypes), np.asarray(runner.arrays.real.genotypes))
+    np.testing.assert_array_equal(np.asarray(fresh.world.poses()), np.asarray(runner.world.poses()))
+
+
+def test_batched_checkpoint_of_other_seeds_or_a_single_run_is_refused(tmp_path: Path):
+    runner = _batched()
+    runner.step()
+    store = RunCheckpoints(tmp_path / "batched", keep=1)
+    store.save(runner)
+    with pytest.raises(CheckpointError, match=r"holds seeds \[0, 1\], not \[0, 2\]"):
+        store.restore(_batched(seeds=(0, 2)))
+    with pytest.raises(CheckpointError, match="batched replications"):
+        store.restore(_runner("arena.radius=0.4"))
+    single = RunCheckpoints(tmp_path / "single", keep=1)
+    sequential = _runner("arena.radius=0.4")
+    sequential.step()
+    single.save(sequential)
+    with pytest.raises(CheckpointError, match="single-seed run"):
+        single.restore(_batched())
+
+
+def test_damaged_counters_are_detected(tmp_path: Path):
+    """The JSON side is digested too: an edited counter is not silently loaded."""
+    runner = _batched()
+    runner.step()
+    store = RunCheckpoints(tmp_path, keep=1)
+    store.save(runner)
+    meta = tmp_path / "checkpoints" / "1" / "meta" / "metadata"
+    meta.write_text(meta.read_text().replace('"resets": 0', '"resets": 7', 1))
+    with pytest.raises(CheckpointError, match=r"no intact checkpoint to resume from \(damaged: \[1\]\)"):
+        store.restore(_batched())

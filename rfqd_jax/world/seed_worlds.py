@@ -45,6 +45,14 @@ class SeedWorlds(Protocol):
         """Put the robots where ``mask`` (S,) is True back at their initial pose."""
         ...
 
+    def get_state(self) -> dict[str, Any]:
+        """Every robot's simulator state (numpy arrays with a leading seed axis)."""
+        ...
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`get_state` returned; each robot continues bit for bit."""
+        ...
+
 
 class MujocoSeedWorlds:
     """S MuJoCo C worlds stepped one after the other in Python."""
@@ -65,6 +73,15 @@ class MujocoSeedWorlds:
         for world, chosen in zip(self.worlds, mask):
             if chosen:
                 world.reset()
+
+    def get_state(self) -> dict[str, Any]:
+        """Each world's full integration state, stacked (S, state size)."""
+        return {"mujoco_state": np.stack([w.get_state()["mujoco_state"] for w in self.worlds])}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`get_state`, world by world."""
+        for world, row in zip(self.worlds, np.asarray(state["mujoco_state"])):
+            world.set_state({"mujoco_state": row})
 
 
 def _stack_models(models: list[mjx.Model]) -> tuple[mjx.Model, Any]:
@@ -123,6 +140,14 @@ class MjxSeedWorlds:
     def reset(self, mask: np.ndarray) -> None:
         """Replace the data of the seeds where ``mask`` (S,) is True by their reset data."""
         self.data = where_seeds(jnp.asarray(mask), self._reset_data, self.data)
+
+    def get_state(self) -> dict[str, Any]:
+        """The stacked MJX data pytree as numpy arrays."""
+        return {"mjx_data": jax.tree_util.tree_map(np.asarray, self.data)}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`get_state`."""
+        self.data = jax.tree_util.tree_map(jnp.asarray, state["mjx_data"])
 
 
 def make_seed_worlds(config: Config, seed_arenas: list[arenas.Arena]) -> SeedWorlds:
