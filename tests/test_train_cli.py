@@ -1,6 +1,7 @@
-"""The command line: config errors, a run directory, SIGKILL-and-resume bit for bit."""
+"""The command line: config errors, a run directory, SIGKILL-and-resume bit for bit, batched seeds."""
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -8,6 +9,7 @@ import time
 
 import numpy as np
 import pytest
+import yaml
 
 from tests.test_checkpoint import TINY
 
@@ -79,3 +81,107 @@ def test_quickstart_default_config_runs_end_to_end(tmp_path):
     rows = (tmp_path / "qs" / "metrics.csv").read_text().splitlines()
     assert len(rows) == 151  # header + the default budget of 150 evaluations
     assert (tmp_path / "qs" / "archive.npz").exists() and (tmp_path / "qs" / "trajectory.png").exists()
+
+
+def _same_archives(a_dir, b_dir) -> None:
+    a, b = np.load(a_dir / "archive.npz"), np.load(b_dir / "archive.npz")
+    assert a.files == b.files
+    for key in a.files:
+        np.testing.assert_array_equal(a[key], b[key])
+
+
+def test_batched_seeds_write_what_sequential_runs_write(tmp_path):
+    """``--seeds 0-1``: seed 1's directory holds the files of a sequential ``seed=1`` run, its log bit for bit."""
+    common = TINY + ["loop.algorithm=vanilla_qd", "loop.budget=14", "arena.radius=0.4", "loop.random_init=4"]
+    batched = _train("--run-dir", str(tmp_path / "batch"), "--seeds", "0-1", *common)
+    assert batched.returncode == 0, batched.stderr[-2000:]
+    sequential = _train("--run-dir", str(tmp_path / "seq1"), "seed=1", *common)
+    assert sequential.returncode == 0, sequential.stderr[-2000:]
+    batch, seq = tmp_path / "batch", tmp_path / "seq1"
+    assert yaml.safe_load((batch / "seeds.yaml").read_text()) == {"seeds": [0, 1]}
+    for seed in (0, 1):
+        for name in ("metrics.csv", "archive.npz", "archive.png", "trajectory.png", "curves.png", "config.yaml"):
+            assert (batch / f"seed{seed}" / name).stat().st_size > 0
+        assert any((batch / f"seed{seed}" / "tensorboard").iterdir())
+    assert (batch / "seed1" / "metrics.csv").read_text() == (seq / "metrics.csv").read_text()
+    assert (batch / "seed0" / "metrics.csv").read_text() != (seq / "metrics.csv").read_text()
+    _same_archives(batch / "seed1", seq)
+    seed_config, seq_config = (yaml.safe_load((d / "config.yaml").read_text()) for d in (batch / "seed1", seq))
+    assert seed_config["loop"].pop("run_dir") == str(batch / "seed1")
+    seq_config["loop"].pop("run_dir")
+    assert seed_config == seq_config
+    again = _train("--run-dir", str(batch), "--seeds", "0-1", *common, timeout=120)
+    assert again.returncode == 2 and "already holds a run" in again.stderr
+
+
+@pytest.mark.slow
+def test_batched_resume_continues_bit_for_bit(tmp_path):
+    """A batched RF-QD run cut at evaluation 13 and resumed ends as the uninterrupted one."""
+    common = ["--seeds", "0,2", *TINY, "arena.radius=0.4", "loop.budget=20", "loop.checkpoint_every=5", "loop.keep_checkpoints=10"]
+    ref, cut = tmp_path / "ref", tmp_path / "cut"
+    for run_dir in (ref, cut):
+        proc = _train("--run-dir", str(run_dir), *common)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+    # what a kill during evaluation 14 leaves: checkpoints up to 10, rows up to 13, no results
+    for step in (15, 20):
+        shutil.rmtree(cut / "checkpoints" / str(step))
+    for seed in (0, 2):
+        log = cut / f"seed{seed}" / "metrics.csv"
+        log.write_text("".join(log.read_text().splitlines(keepends=True)[:14]))
+        for name in ("archive.npz", "archive.png", "trajectory.png", "curves.png"):
+            (cut / f"seed{seed}" / name).unlink()
+    resumed = _train("--resume", str(cut))
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert "resuming" in resumed.stdout and "at evaluation 10 (2 seeds)" in resumed.stdout
+    for seed in (0, 2):
+        expected = (ref / f"seed{seed}" / "metrics.csv").read_text()
+        assert (cut / f"seed{seed}" / "metrics.csv").read_text() == expected
+        assert len(expected.splitlines()) == 21
+        _same_archives(cut / f"seed{seed}", ref / f"seed{seed}")
+    after = "".join((ref / f"seed{seed}" / "metrics.csv").read_text().splitlines(keepends=True)[11:] for seed in (0, 2))
+    assert ",candidate," in after and ",recovery," in after  # the resumed stretch held selections and recoveries
+
+
+def test_batched_damaged_checkpoint_is_refused(tmp_path):
+    run_dir = tmp_path / "run"
+    proc = _train("--run-dir", str(run_dir), "--seeds", "0-1", *TINY, "loop.algorithm=vanilla_qd", "loop.budget=3")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    state = run_dir / "checkpoints" / "3" / "state"
+    victim = max((p for p in state.rglob("*") if p.is_file()), key=lambda p: p.stat().st_size)
+    data = bytearray(victim.read_bytes())
+    data[len(data) // 2 : len(data) // 2 + 64] = bytes(64)
+    victim.write_bytes(bytes(data))
+    resumed = _train("--resume", str(run_dir), timeout=300)
+    assert resumed.returncode == 2
+    assert "error: no intact checkpoint to resume from (damaged: [3])" in resumed.stderr
+    assert "Traceback" not in resumed.stderr
+
+
+@pytest.mark.parametrize(
+    "spec,needle",
+    [
+        ("0,x", "--seeds: 'x' is not a seed or a FIRST-LAST range"),
+        ("0-3,2", "--seeds: seed 2 is given twice"),
+        ("4-1", "--seeds: '4-1' is out of range"),
+        ("2147483648", "--seeds: '2147483648' is out of range"),
+        ("", "--seeds: '' is not a seed"),
+    ],
+)
+def test_invalid_seeds_exit_2_with_one_line(spec, needle, tmp_path):
+    proc = _train("--run-dir", str(tmp_path / "run"), "--seeds", spec, timeout=120)
+    assert proc.returncode == 2
+    assert needle in proc.stderr and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "run").exists()
+
+
+def test_seeds_contradicting_the_run_to_resume_are_refused(tmp_path):
+    single, batched = tmp_path / "single", tmp_path / "batched"
+    single.mkdir()
+    batched.mkdir()
+    (batched / "seeds.yaml").write_text("seeds: [0, 1]\n")
+    proc = _train("--resume", str(single), "--seeds", "0-1", timeout=120)
+    assert proc.returncode == 2 and "does not hold batched replications" in proc.stderr
+    proc = _train("--resume", str(batched), "--seeds", "0-2", timeout=120)
+    assert proc.returncode == 2 and "holds seeds [0, 1]; resume it without --seeds" in proc.stderr
+    assert "Traceback" not in proc.stderr

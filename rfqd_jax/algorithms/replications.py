@@ -359,7 +359,8 @@ class BatchedRunner:
             fitness=float(out["fitness"][s]), valid=bool(out["valid"][s]), collided=bool(out["collided"][s]),
             end_distance=float(out["end_distance"][s]), reset=bool(reset), disagreement=float(out["disagreement"][s]),
         )
-        row.update({k: float(out[k][s]) for k in ("qd_score", "coverage", "num_filled", "max_fitness")})
+        # Runner's order (its jitted summary dict comes back key-sorted): logs equal byte for byte.
+        row.update({k: float(out[k][s]) for k in ("coverage", "max_fitness", "num_filled", "qd_score")})
         row.update(c.as_dict())
         return row
 
