@@ -19,11 +19,15 @@ CONFIGS = Path(__file__).resolve().parent / "configs"
 
 
 def arguments(description: str, default_budget: int) -> argparse.Namespace:
-    """Common flags: budget, seeds, parallel jobs, where the runs go, overrides for all runs."""
+    """Common flags: budget, seeds, parallel jobs, batching, where the runs go, overrides for all runs."""
     parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--budget", type=int, default=default_budget, help="real evaluations per run")
     parser.add_argument("--seeds", type=int, default=10, help="replications (seeds 0..N-1)")
     parser.add_argument("--jobs", type=int, default=1, help="runs in parallel processes")
+    parser.add_argument(
+        "--batched", action="store_true",
+        help="each variant's seeds as one process of batched replications (train --seeds), laid out as per-seed runs",
+    )
     parser.add_argument("--runs", type=Path, default=Path("runs/experiments"), help="parent of the run directories")
     parser.add_argument("--tag", default="", help="suffix of the result files (e.g. a reduced budget)")
     parser.add_argument("--results", type=Path, default=RESULTS, help="where tables and figures go")
@@ -42,21 +46,68 @@ def _run_one(config_path: str, overrides: list[str], run_dir: str) -> str:
     return run_dir
 
 
+def _run_batch(config_path: str, overrides: list[str], variant_dir: str, seeds: list[int]) -> str:
+    """The seeds of one variant as batched replications in ``variant_dir`` (resumed if started)."""
+    from rfqd_jax.config import load_config
+    from rfqd_jax.run_log import read_seeds
+    from rfqd_jax.train import run_batched
+
+    config = load_config(config_path, overrides + [f"loop.run_dir={variant_dir}"])
+    run_batched(config, seeds, progress=False, resume=read_seeds(Path(variant_dir)) is not None)
+    return variant_dir
+
+
+def _batch_seeds(variant_dir: Path, seeds: list[int], batched: bool) -> list[int]:
+    """The seeds of ``variant_dir`` to run as one batch; the other unfinished ones run one by one.
+
+    A batch started earlier is continued with its own seeds (whatever ``batched`` says); with
+    ``batched`` a new batch takes the unfinished seeds that have no single-seed run started.
+    """
+    from rfqd_jax.run_log import read_seeds, seed_dir
+
+    def finished(seed: int) -> bool:
+        return (seed_dir(variant_dir, seed) / "archive.npz").exists()
+
+    earlier = read_seeds(variant_dir)
+    if earlier is not None:
+        return earlier if not all(finished(s) for s in earlier) else []
+    if not batched:
+        return []
+    return [s for s in seeds if not finished(s) and not (seed_dir(variant_dir, s) / "checkpoints").exists()]
+
+
 def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namespace) -> dict[str, list[Path]]:
-    """Run every variant x seed; returns the run directories per variant (seed order)."""
-    jobs: dict[tuple[str, int], tuple[str, list[str], str]] = {}
+    """Run every variant x seed; returns the run directories per variant (seed order).
+
+    Seed ``s`` of a variant runs in ``RUNS/CONFIG{tag}/VARIANT/seed<s>/`` either alone or, with
+    ``--batched``, in one process with the variant's other seeds (the same files either way).
+    """
+    from rfqd_jax.run_log import read_seeds, seed_dir
+
+    seeds = list(range(args.seeds))
+    jobs: dict[tuple[str, tuple[int, ...]], tuple[Any, ...]] = {}
+    dirs: dict[str, list[Path]] = {}
     for name, extra in variants.items():
-        for seed in range(args.seeds):
-            run_dir = args.runs / f"{config.stem}{args.tag}" / name / f"seed{seed}"
-            overrides = list(args.overrides) + extra + [f"seed={seed}", f"loop.budget={args.budget}"]
-            jobs[(name, seed)] = (str(config), overrides, str(run_dir))
+        variant_dir = args.runs / f"{config.stem}{args.tag}" / name
+        overrides = list(args.overrides) + extra + [f"loop.budget={args.budget}"]
+        dirs[name] = [seed_dir(variant_dir, s) for s in seeds]
+        batch = _batch_seeds(variant_dir, seeds, args.batched)
+        if batch:
+            jobs[(name, tuple(batch))] = (_run_batch, str(config), overrides, str(variant_dir), batch)
+        alone = [s for s in seeds if s not in batch]
+        outside = [s for s in alone if not (seed_dir(variant_dir, s) / "archive.npz").exists()]
+        if args.batched and outside:
+            why = "not in the batch begun earlier" if read_seeds(variant_dir) is not None else "single-seed runs begun earlier"
+            print(f"{name}: seeds {outside} are {why} in {variant_dir}; running them one by one")
+        for seed in alone:
+            jobs[(name, (seed,))] = (_run_one, str(config), overrides + [f"seed={seed}"], str(seed_dir(variant_dir, seed)))
     ctx = multiprocessing.get_context("spawn")
     with futures.ProcessPoolExecutor(max_workers=args.jobs, mp_context=ctx) as pool:
-        done = {key: pool.submit(_run_one, *job) for key, job in jobs.items()}
-        for key, fut in done.items():
+        done = {key: pool.submit(*job) for key, job in jobs.items()}
+        for (name, job_seeds), fut in done.items():
             fut.result()
-            print(f"finished {key[0]} seed {key[1]}")
-    return {name: [Path(jobs[(name, s)][2]) for s in range(args.seeds)] for name in variants}
+            print(f"finished {name} seed{'s' if len(job_seeds) > 1 else ''} {', '.join(map(str, job_seeds))}")
+    return dirs
 
 
 def metrics(run_dir: Path) -> list[dict[str, Any]]:

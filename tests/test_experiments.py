@@ -16,12 +16,24 @@ TINY = [
 ]
 
 
-@pytest.mark.slow
-def test_table1_script_writes_table_csv_and_figures(tmp_path):
-    cmd = [sys.executable, "table1.py", "--budget", "10", "--seeds", "2", "--jobs", "2", "--runs", str(tmp_path / "runs"),
-           "--results", str(tmp_path / "results"), "--tag", "_t", *TINY]
-    proc = subprocess.run(cmd, cwd=EXPERIMENTS, capture_output=True, text=True, timeout=900, env=dict(os.environ))
+def _table1(tmp: Path, *extra: str, timeout: float = 900) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "table1.py", "--budget", "10", "--seeds", "2", "--jobs", "2", "--runs", str(tmp / "runs"),
+           "--results", str(tmp / "results"), "--tag", "_t", *extra, *TINY]
+    return subprocess.run(cmd, cwd=EXPERIMENTS, capture_output=True, text=True, timeout=timeout, env=dict(os.environ))
+
+
+@pytest.fixture(scope="module")
+def per_seed_sweep(tmp_path_factory) -> Path:
+    """table1.py with one process per (variant, seed)."""
+    tmp = tmp_path_factory.mktemp("per_seed")
+    proc = _table1(tmp)
     assert proc.returncode == 0, proc.stderr[-2000:]
+    return tmp
+
+
+@pytest.mark.slow
+def test_table1_script_writes_table_csv_and_figures(per_seed_sweep):
+    tmp_path = per_seed_sweep
     results = tmp_path / "results"
     table = (results / "table1_t.md").read_text()
     for label in ("Vanilla-QD", "DA-QD", "RF-QD", "54.0 ± 4.2"):
@@ -33,6 +45,33 @@ def test_table1_script_writes_table_csv_and_figures(tmp_path):
         assert (results / name).stat().st_size > 10_000
     logs = sorted((tmp_path / "runs").rglob("metrics.csv"))
     stamps = [p.stat().st_mtime_ns for p in logs]
-    again = subprocess.run(cmd, cwd=EXPERIMENTS, capture_output=True, text=True, timeout=300, env=dict(os.environ))
+    again = _table1(tmp_path, timeout=300)
     assert again.returncode == 0 and len(logs) == 6
     assert [p.stat().st_mtime_ns for p in logs] == stamps  # finished runs are reused, not run again
+
+
+def _files(runs: Path) -> set[str]:
+    return {str(p.relative_to(runs)) for p in runs.rglob("*") if p.is_file() and "tensorboard" not in p.parts}
+
+
+@pytest.mark.slow
+def test_table1_batched_gives_the_per_seed_layout_and_table(per_seed_sweep, tmp_path):
+    """``--batched``: one process per variant, the same run files and the same table as per-seed processes."""
+    proc = _table1(tmp_path, "--batched")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "finished vanilla_qd seeds 0, 1" in proc.stdout
+    per_seed, batched = per_seed_sweep / "runs", tmp_path / "runs"
+    per_seed_files = {f for f in _files(per_seed) if "/checkpoints/" not in f}
+    extra = _files(batched) - per_seed_files
+    assert all(f.split("/")[-1] in ("config.yaml", "seeds.yaml") or "/checkpoints/" in f for f in extra), extra
+    assert per_seed_files <= _files(batched)
+    for seed in (0, 1):  # Vanilla-QD has no model: its batched logs are the per-seed ones byte for byte
+        log = Path("table1_t", "vanilla_qd", f"seed{seed}", "metrics.csv")
+        assert (batched / log).read_text() == (per_seed / log).read_text()
+    for name in ("table1_t.md", "table1_t.csv"):
+        assert (tmp_path / "results" / name).read_text() == (per_seed_sweep / "results" / name).read_text()
+    logs = sorted(batched.rglob("metrics.csv"))
+    stamps = [p.stat().st_mtime_ns for p in logs]
+    again = _table1(tmp_path, "--batched", timeout=300)
+    assert again.returncode == 0 and len(logs) == 6
+    assert [p.stat().st_mtime_ns for p in logs] == stamps
