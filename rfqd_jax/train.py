@@ -22,6 +22,7 @@ import argparse
 import os
 import signal
 import sys
+from collections import Counter
 from dataclasses import replace
 from importlib import resources
 from pathlib import Path
@@ -37,6 +38,8 @@ if TYPE_CHECKING:
 
 EXIT_CONFIG_ERROR = 2
 MAX_SEED = 2**31 - 1
+MAX_BATCH = 1024
+"""The most seeds one ``--seeds`` batch may hold (a guard against typos such as ``0-100000``)."""
 
 
 def default_config_path() -> str:
@@ -64,7 +67,8 @@ def parse_seeds(spec: str) -> list[int]:
     """The seeds of a ``--seeds`` SPEC, in the order given.
 
     Raises:
-        ValueError: not comma-separated seeds and FIRST-LAST ranges of distinct seeds in [0, 2**31 - 1].
+        ValueError: not comma-separated seeds and FIRST-LAST ranges of at most :data:`MAX_BATCH`
+            distinct seeds in [0, :data:`MAX_SEED`].
     """
     seeds: list[int] = []
     for piece in spec.split(","):
@@ -75,8 +79,10 @@ def parse_seeds(spec: str) -> list[int]:
             raise ValueError(f"--seeds: {piece.strip()!r} is not a seed or a FIRST-LAST range (e.g. 0-9 or 0,3,7)") from None
         if not 0 <= lo <= hi <= MAX_SEED:
             raise ValueError(f"--seeds: {piece.strip()!r} is out of range; seeds are in [0, {MAX_SEED}], FIRST <= LAST")
+        if len(seeds) + hi - lo + 1 > MAX_BATCH:
+            raise ValueError(f"--seeds: more than {MAX_BATCH} seeds in one batch")
         seeds.extend(range(lo, hi + 1))
-    repeated = sorted({s for s in seeds if seeds.count(s) > 1})
+    repeated = sorted(s for s, n in Counter(seeds).items() if n > 1)
     if repeated:
         raise ValueError(f"--seeds: seed {repeated[0]} is given twice")
     return seeds
@@ -205,7 +211,7 @@ def run_batched(
 
     from rfqd_jax.algorithms.replications import BatchedRunner
     from rfqd_jax.checkpoint import CheckpointError, RunCheckpoints
-    from rfqd_jax.run_log import MetricsLog, read_metrics, read_seeds, seed_dir, truncate_metrics, write_config, write_seeds
+    from rfqd_jax.run_log import MetricsLog, read_metrics, seed_dir, truncate_metrics, write_config, write_seeds
     from rfqd_jax.seed_axis import take_seed
 
     run_dir = Path(config.loop.run_dir)
@@ -214,7 +220,7 @@ def run_batched(
     runner = BatchedRunner(config, seeds)
     checkpoints = RunCheckpoints(run_dir, config.loop.keep_checkpoints)
     rows: list[list[dict[str, Any]]] = [[] for _ in seeds]
-    held = checkpoints.steps() or read_seeds(run_dir) is not None or (run_dir / "metrics.csv").exists()
+    held = checkpoints.steps() or any((run_dir / name).exists() for name in ("seeds.yaml", "metrics.csv"))
     if not resume and (held or any((d / "metrics.csv").exists() for d in dirs)):
         raise CheckpointError(f"{run_dir} already holds a run: continue it with --resume {run_dir} or pick another --run-dir")
     if resume:
@@ -242,10 +248,11 @@ def run_batched(
             if runner.evaluation % config.loop.checkpoint_every == 0:
                 checkpoints.save(runner)
             if runner.evaluation % config.loop.log_every == 0 or runner.done:
-                bar.set_postfix(
+                total = {key: sum(r[key] for r in step) for key in ("steps_outside", "resets", "recovery_steps")}
+                bar.set_postfix(  # coverage and QD-score: mean over seeds; counters: summed
                     seeds=len(seeds), cov=f"{100 * np.mean([r['coverage'] for r in step]):.1f}%",
                     qd=f"{np.mean([r['qd_score'] for r in step]):.0f}",
-                    **{k: sum(r[k] for r in step) for k in ("steps_outside", "resets", "recovery_steps")},
+                    out=total["steps_outside"], resets=total["resets"], rec=total["recovery_steps"],
                 )
     finally:
         bar.close()

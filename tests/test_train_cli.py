@@ -138,7 +138,7 @@ def test_batched_resume_continues_bit_for_bit(tmp_path):
         assert (cut / f"seed{seed}" / "metrics.csv").read_text() == expected
         assert len(expected.splitlines()) == 21
         _same_archives(cut / f"seed{seed}", ref / f"seed{seed}")
-    after = "".join((ref / f"seed{seed}" / "metrics.csv").read_text().splitlines(keepends=True)[11:] for seed in (0, 2))
+    after = "".join("".join((ref / f"seed{seed}" / "metrics.csv").read_text().splitlines(keepends=True)[11:]) for seed in (0, 2))
     assert ",candidate," in after and ",recovery," in after  # the resumed stretch held selections and recoveries
 
 
@@ -165,6 +165,7 @@ def test_batched_damaged_checkpoint_is_refused(tmp_path):
         ("4-1", "--seeds: '4-1' is out of range"),
         ("2147483648", "--seeds: '2147483648' is out of range"),
         ("", "--seeds: '' is not a seed"),
+        ("0-2147483647", "--seeds: more than 1024 seeds in one batch"),
     ],
 )
 def test_invalid_seeds_exit_2_with_one_line(spec, needle, tmp_path):
