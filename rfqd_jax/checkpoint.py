@@ -6,8 +6,9 @@ world's simulator state, and a JSON of the Python side (counters, the resolved c
 SHA-256 of every array and one of the JSON side). A batched run (:class:`BatchedRunner`)
 saves the same with a leading seed axis on every array, one counters mapping per seed and
 its seeds. Orbax writes to a temporary directory and renames it when complete, so a run
-killed mid-save leaves only complete checkpoints; on restore both digests are recomputed and
-a damaged checkpoint is reported and skipped for the previous one.
+killed mid-save leaves only complete checkpoints; then the SHA-256 of every array file is
+written beside them. On restore the file digests are checked before orbax reads a file, then
+both digests are recomputed; a damaged checkpoint is reported and skipped for the previous one.
 """
 
 from __future__ import annotations
@@ -75,6 +76,16 @@ def _json_digest(state: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(state, sort_keys=True).encode()).hexdigest()
 
 
+_FILE_DIGESTS = "state_files.sha256.json"
+"""Written into a step's directory once orbax has committed it: the SHA-256 of every array file."""
+
+
+def _file_digests(step_dir: Path) -> dict[str, str]:
+    """SHA-256 of every file under ``step_dir/state`` (relative path to hex digest)."""
+    files = sorted(p for p in (step_dir / "state").rglob("*") if p.is_file())
+    return {str(p.relative_to(step_dir)): hashlib.sha256(p.read_bytes()).hexdigest() for p in files}
+
+
 class _Damaged(Exception):
     """A checkpoint that cannot be trusted (the reason is the message)."""
 
@@ -84,7 +95,8 @@ class RunCheckpoints:
 
     def __init__(self, run_dir: Path, keep: int) -> None:
         options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True, enable_async_checkpointing=False)
-        self._manager = ocp.CheckpointManager(Path(run_dir).absolute() / "checkpoints", options=options)
+        self._root = Path(run_dir).absolute() / "checkpoints"
+        self._manager = ocp.CheckpointManager(self._root, options=options)
 
     def steps(self) -> list[int]:
         """Evaluations at which complete checkpoints exist, oldest first."""
@@ -96,8 +108,13 @@ class RunCheckpoints:
         python = _python_state(runner)
         meta = {**python, "digest": _digest(tree), "python_digest": _json_digest(python)}
         args = ocp.args.Composite(state=ocp.args.StandardSave(tree), meta=ocp.args.JsonSave(meta))
-        self._manager.save(_evaluation(runner), args=args, force=True)
+        step = _evaluation(runner)
+        self._manager.save(step, args=args, force=True)
         self._manager.wait_until_finished()
+        step_dir = self._root / str(step)
+        partial = step_dir / f"{_FILE_DIGESTS}.tmp"
+        partial.write_text(json.dumps(_file_digests(step_dir)))
+        partial.replace(step_dir / _FILE_DIGESTS)
 
     def restore(self, runner: AnyRunner, allow_config_change: bool = False) -> Restored:
         """Load the newest intact checkpoint into ``runner``.
@@ -146,6 +163,17 @@ class RunCheckpoints:
         if meta.get("python_digest", _json_digest(python)) != _json_digest(python):
             raise _Damaged("digest mismatch")
         _check_belongs(python, runner, allow_config_change)
+        # Damaged array files are caught here, before orbax reads them: a failed orbax read
+        # leaves tensorstore callbacks that print tracebacks at exit. (A checkpoint killed
+        # before its file digests were written relies on the array digest below.)
+        listed = self._root / str(step) / _FILE_DIGESTS
+        if listed.exists():
+            try:
+                expected = json.loads(listed.read_text())
+            except ValueError as err:
+                raise _Damaged("file digests unreadable") from err
+            if _file_digests(self._root / str(step)) != expected:
+                raise _Damaged("file digest mismatch")
         try:
             tree = self._manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(template)))["state"]
         except Exception as err:

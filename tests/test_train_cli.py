@@ -154,6 +154,7 @@ def test_batched_damaged_checkpoint_is_refused(tmp_path):
     resumed = _train("--resume", str(run_dir), timeout=300)
     assert resumed.returncode == 2
     assert "error: no intact checkpoint to resume from (damaged: [3])" in resumed.stderr
+    assert "checkpoint 3 is damaged (file digest mismatch)" in resumed.stdout
     assert "Traceback" not in resumed.stderr
 
 
