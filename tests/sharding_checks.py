@@ -161,21 +161,18 @@ def check_batched_rf_qd() -> None:
 def check_batched_mjx() -> None:
     """Vanilla-QD on MJX: the per-seed data and model split over 4 devices run the behaviours.
 
-    Only placement, running and modes are asserted: the partitioned physics rounds unlike the
-    one-device batch. Measured: seeds 0-2 end within 2e-6 m of the one-device run on the first
+    Only placement, running and modes are asserted, not equality with one device: the
+    partitioned physics rounds unlike the one-device batch. Measured once (this check with a
+    one-device run beside it): seeds 0-2 ended within 2e-6 m of the one-device run on the first
     behaviour, seed 3 (its own column layout) 5.6e-3 m away, 2.1e-2 m after the third: not yet
-    explained, so the differences are printed, not compared.
+    explained. The one-device run is left out here to keep CI short.
     """
     extra = ("world.backend=mjx", "arena.kind=room", "arena.num_columns=1", "loop.algorithm=vanilla_qd", "loop.random_init=2")
-    _, expected = _batched(1, 3, *extra)
     runner, rows = _batched(4, 3, *extra)
     _assert_split(runner.world.data.qpos, 4)
     _assert_sharded_runner(runner)
-    for evaluation, (got, want) in enumerate(zip(rows, expected)):
-        diffs = [abs(a["x"] - b["x"]) for a, b in zip(got, want)]
-        print(f"evaluation {evaluation + 1}: |x - x on 1 device| per seed (m): {', '.join(f'{d:.1e}' for d in diffs)}")
-        assert [r["mode"] for r in got] == [r["mode"] for r in want]
-        assert all(math.isfinite(r["x"]) for r in got)
+    assert [[r["mode"] for r in rs] for rs in rows] == [["random"] * 4] * 2 + [["variation"] * 4]
+    assert all(math.isfinite(r["x"]) for rs in rows for r in rs)
 
 
 def check_distributed(out: str) -> None:
