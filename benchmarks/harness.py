@@ -9,6 +9,21 @@ import platform
 import subprocess
 from typing import Any
 
+SMALL_RF_QD = [
+    "model.hidden_sizes=[32, 32]",
+    "model.model_step=10",
+    "model.max_epochs=4",
+    "model.replay_capacity=4000",
+    "imagination.batch_size=64",
+    "imagination.num_added=8",
+    "imagination.max_generations=4",
+    "imagination.candidate_capacity=16",
+    "loop.algorithm=rf_qd",
+    "loop.random_init=4",
+    "loop.retrain_every=5",
+]
+"""RF-QD with a small model, short refills and frequent retrains: the replication benchmarks' config."""
+
 
 def run_case(cmd: list[str], timeout: float, label: dict[str, Any]) -> dict[str, Any]:
     """Run ``cmd`` (a script printing one JSON line) with a timeout; a failure becomes ``label`` + ``error``."""

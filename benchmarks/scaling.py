@@ -22,22 +22,10 @@ import os
 import sys
 import time
 
-from harness import run_case, write_results
+from harness import SMALL_RF_QD, run_case, write_results
 
 SCHEDULER_FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
-OVERRIDES = [
-    "model.hidden_sizes=[32, 32]",
-    "model.model_step=10",
-    "model.max_epochs=4",
-    "model.replay_capacity=4000",
-    "imagination.batch_size=64",
-    "imagination.num_added=8",
-    "imagination.max_generations=4",
-    "imagination.candidate_capacity=16",
-    "loop.algorithm=rf_qd",
-    "loop.random_init=4",
-    "loop.retrain_every=5",
-]
+OVERRIDES = SMALL_RF_QD
 """The replication cases' config (that of ``benchmarks/replications.py``, the backend set by ``--backend``)."""
 
 
