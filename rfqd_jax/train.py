@@ -206,6 +206,11 @@ def run_batched(
 
     Seed ``s``'s directory receives the files :func:`run` writes for ``seed=s``; the run
     directory holds the shared ``config.yaml``, ``seeds.yaml`` and the checkpoints of all seeds.
+
+    Raises:
+        ConfigError: ``parallel.distributed`` (one process writes all seeds' files), or a
+            ``parallel.devices`` that does not fit the seeds or the machine.
+        CheckpointError: the run directory holds another run, or no intact checkpoint to resume.
     """
     from tqdm import tqdm
 
@@ -214,6 +219,12 @@ def run_batched(
     from rfqd_jax.run_log import MetricsLog, read_metrics, seed_dir, truncate_metrics, write_config, write_seeds
     from rfqd_jax.seed_axis import take_seed
 
+    if config.parallel.distributed:
+        raise ConfigError(
+            "parallel.distributed: train --seeds writes every seed's files and checkpoints from one process; "
+            "on several hosts start one train --seeds per host with its own seeds (replications need no "
+            "communication) or drive BatchedRunner from a script (README); allowed: false"
+        )
     run_dir = Path(config.loop.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     dirs = [seed_dir(run_dir, s) for s in seeds]
@@ -293,6 +304,9 @@ def main(argv: list[str] | None = None) -> int:
             run_dir = run(config, progress, resume=resume, allow_config_change=allow)
         else:
             run_dir = run_batched(config, seeds, progress, resume=resume, allow_config_change=allow)
+    except ConfigError as err:  # settings only the runner can check (e.g. parallel.devices)
+        print(f"config error: {err}", file=sys.stderr)
+        return EXIT_CONFIG_ERROR
     except CheckpointError as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_CONFIG_ERROR

@@ -37,6 +37,20 @@ def test_invalid_config_exits_2_with_one_line(override, needle, tmp_path):
     assert len(proc.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (("parallel.devices=64",), "parallel.devices: 64 requested but this process has"),
+        (("parallel.distributed=true",), "parallel.distributed: one run does not span hosts"),
+        (("--seeds", "0-1", "parallel.distributed=true"), "parallel.distributed: train --seeds writes every seed's files"),
+    ],
+)
+def test_settings_the_runner_checks_exit_2_without_traceback(args, needle, tmp_path):
+    proc = _train("--run-dir", str(tmp_path / "run"), *args, timeout=120)
+    assert proc.returncode == 2
+    assert needle in proc.stderr and "Traceback" not in proc.stderr
+
+
 def test_missing_config_file_is_a_clean_error(tmp_path):
     proc = _train("--config", str(tmp_path / "nope.yaml"), timeout=120)
     assert proc.returncode == 2 and "cannot be read" in proc.stderr and "Traceback" not in proc.stderr
