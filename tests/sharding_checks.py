@@ -161,11 +161,11 @@ def check_batched_rf_qd() -> None:
 def check_batched_mjx() -> None:
     """Vanilla-QD on MJX: the per-seed data and model split over 4 devices run the behaviours.
 
-    Only placement, running and modes are asserted, not equality with one device: the
-    partitioned physics rounds unlike the one-device batch. Measured once (this check with a
-    one-device run beside it): seeds 0-2 ended within 2e-6 m of the one-device run on the first
-    behaviour, seed 3 (its own column layout) 5.6e-3 m away, 2.1e-2 m after the third: not yet
-    explained. The one-device run is left out here to keep CI short.
+    Only placement, running and modes are asserted, not equality with one device. Measured
+    (seed 3, one column): with one seed per device the first behaviour ends 5.6e-3 m from the
+    one-device batch of 4, which agrees with the MuJoCo C world and the sequential MJX world to
+    2e-6 m; a one-device BatchedRunner of seed 3 alone is off by the same 5.6e-3 m, so the cause
+    is the one-seed MJX batch, not the device split (open; README "Several GPUs and hosts").
     """
     extra = ("world.backend=mjx", "arena.kind=room", "arena.num_columns=1", "loop.algorithm=vanilla_qd", "loop.random_init=2")
     runner, rows = _batched(4, 3, *extra)
