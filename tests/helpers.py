@@ -1,6 +1,23 @@
-"""Genotypes with known behaviour, shared by the tests."""
+"""What the tests share: genotypes with known behaviour, a count of JAX traces."""
 
+import jax
 import numpy as np
+
+_TRACES = {"count": 0}
+
+
+def _count_traces(event: str, duration: float, **kwargs: object) -> None:
+    if event == "/jax/core/compile/jaxpr_trace_duration":
+        _TRACES["count"] += 1
+
+
+jax.monitoring.register_event_duration_secs_listener(_count_traces)
+
+
+def trace_count() -> int:
+    """jaxpr traces of this process so far (every compilation starts with one): equal before and
+    after a stretch of code means nothing was (re)compiled in it."""
+    return _TRACES["count"]
 
 
 def tripod_params(pitch_shift: float = 0.25, amplitude: float = 1.0) -> np.ndarray:

@@ -23,23 +23,13 @@ from rfqd_jax.model.training import init_model_state
 from rfqd_jax.qd.repertoire import add
 from rfqd_jax.sharding import AXIS, batch_sharding, make_mesh, process_seeds, shard_leading
 from rfqd_jax.state import STATE_DIM
+from tests.helpers import trace_count
 from tests.test_checkpoint import TINY
 
 SEEDS = [0, 1, 2, 3]
 SMALL_CIRCLE = ["arena.radius=0.4", "arena.reset_margin=0.15"]
 MODEL_FIELDS = {"disagreement": 3e-2}
 """Row fields that come from the model, with their relative tolerance (see :func:`check_batched_rf_qd`)."""
-
-_TRACES = {"count": 0}
-
-
-def _count_traces(event: str, duration: float, **kwargs: object) -> None:
-    if event == "/jax/core/compile/jaxpr_trace_duration":
-        _TRACES["count"] += 1
-
-
-jax.monitoring.register_event_duration_secs_listener(_count_traces)
-
 
 def _config(*extra: str) -> Config:
     return load_config(overrides=TINY + SMALL_CIRCLE + list(extra))
@@ -142,9 +132,9 @@ def check_batched_rf_qd() -> None:
     extra = ("arena.beta=0.1", "loop.retrain_every=3")
     _, expected = _batched(1, 18, *extra)
     runner, rows = _batched(4, 12, *extra)
-    before, refills, retrains = _TRACES["count"], sum(c.refills for c in runner.counters), runner.counters[0].retrains
+    before, refills, retrains = trace_count(), sum(c.refills for c in runner.counters), runner.counters[0].retrains
     rows += [runner.step() for _ in range(6)]
-    assert _TRACES["count"] == before, "recompiled after warm-up"
+    assert trace_count() == before, "recompiled after warm-up"
     assert runner.counters[0].retrains > retrains and sum(c.refills for c in runner.counters) > refills
     _assert_sharded_runner(runner)
     for evaluation, (got, want) in enumerate(zip(rows, expected)):

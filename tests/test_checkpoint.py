@@ -28,13 +28,18 @@ def _runner(*extra: str) -> Runner:
     return Runner(load_config(overrides=TINY + list(extra)))
 
 
-def test_restore_continues_exactly(tmp_path: Path):
-    runner = _runner()
+def _saved_at_12(runner: Runner | BatchedRunner, tmp_path: Path) -> tuple[RunCheckpoints, list]:
+    """``runner`` checkpointed at evaluation 12, and the rows of its next 8 steps."""
     for _ in range(12):
         runner.step()
     store = RunCheckpoints(tmp_path, keep=2)
     store.save(runner)
-    expected = [runner.step() for _ in range(8)]
+    return store, [runner.step() for _ in range(8)]
+
+
+def test_restore_continues_exactly(tmp_path: Path):
+    runner = _runner()
+    store, expected = _saved_at_12(runner, tmp_path)
     fresh = _runner()
     assert store.restore(fresh).evaluation == 12
     assert [fresh.step() for _ in range(8)] == expected
@@ -85,11 +90,7 @@ def _batched(*extra: str, seeds: tuple[int, ...] = (0, 1)) -> BatchedRunner:
 def test_batched_restore_continues_exactly(tmp_path: Path):
     """Stacked arrays, per-seed counters and worlds: the resumed seeds go on as the uninterrupted ones."""
     runner = _batched()
-    for _ in range(12):
-        runner.step()
-    store = RunCheckpoints(tmp_path, keep=2)
-    store.save(runner)
-    expected = [runner.step() for _ in range(8)]
+    store, expected = _saved_at_12(runner, tmp_path)
     fresh = _batched()
     assert store.restore(fresh).evaluation == 12
     assert [c.evaluations for c in fresh.counters] == [12, 12]

@@ -1,12 +1,12 @@
 """The reset-free loop on the real hexapod (MuJoCo C world), with small models."""
 
-import jax
 import numpy as np
 import pytest
 
 from rfqd_jax.algorithms.loop import Runner
 from rfqd_jax.algorithms.resets import ResetRule, needs_reset, reset_rule
 from rfqd_jax.config import load_config
+from tests.helpers import trace_count
 
 SMALL = [
     "model.hidden_sizes=[32, 32]",
@@ -18,17 +18,6 @@ SMALL = [
     "imagination.max_generations=8",
     "imagination.candidate_capacity=32",
 ]
-
-_TRACES = {"count": 0}
-
-
-def _count_traces(event: str, duration: float, **kwargs) -> None:
-    if event == "/jax/core/compile/jaxpr_trace_duration":
-        _TRACES["count"] += 1
-
-
-jax.monitoring.register_event_duration_secs_listener(_count_traces)
-
 
 def _runner(algorithm: str, *extra: str) -> Runner:
     return Runner(load_config(overrides=SMALL + [f"loop.algorithm={algorithm}", *extra]))
@@ -63,13 +52,13 @@ def test_no_recompilation_inside_the_loop():
     runner = _runner("rf_qd", "loop.budget=60", "loop.random_init=20", "loop.retrain_every=10")
     for _ in range(32):  # warm-up: random steps, a first training, a refill, selections, a retrain
         runner.step()
-    before = _TRACES["count"]
+    before = trace_count()
     refills, retrains = runner.counters.refills, runner.counters.retrains
     for _ in range(22):
         runner.step()
     assert runner.counters.retrains > retrains  # the window holds retraining ...
     assert runner.counters.refills > refills  # ... and refilling by imagination
-    assert _TRACES["count"] == before
+    assert trace_count() == before
 
 
 @pytest.mark.slow

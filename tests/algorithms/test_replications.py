@@ -17,7 +17,7 @@ from rfqd_jax.config import ArenaConfig, Config, ControllerConfig, ModelConfig, 
 from rfqd_jax.model.replay_buffer import init_buffer
 from rfqd_jax.model.training import init_model_state, train
 from rfqd_jax.world.scene import build_scene
-from tests.helpers import tripod_params
+from tests.helpers import trace_count, tripod_params
 from tests.test_checkpoint import TINY
 
 SEEDS = [0, 1]
@@ -28,17 +28,6 @@ SMALL_CIRCLE = ["arena.radius=0.4", "arena.reset_margin=0.15"]
 # last bit, and Adam's normalised steps carry those bits up; everything else is exact.
 MODEL_FIELDS = {"disagreement": 5e-3}
 BACKEND_TOLERANCE_M = 0.01
-
-_TRACES = {"count": 0}
-
-
-def _count_traces(event: str, duration: float, **kwargs) -> None:
-    if event == "/jax/core/compile/jaxpr_trace_duration":
-        _TRACES["count"] += 1
-
-
-jax.monitoring.register_event_duration_secs_listener(_count_traces)
-
 
 def _config(algorithm: str, *extra: str) -> Config:
     return load_config(overrides=TINY + SMALL_CIRCLE + [f"loop.algorithm={algorithm}", *extra])
@@ -108,14 +97,14 @@ def test_no_recompilation_after_warm_up():
     runner = BatchedRunner(_config("rf_qd"), SEEDS)
     for _ in range(16):  # random steps, a first training, refills, selections, a retrain
         runner.step()
-    before = _TRACES["count"]
+    before = trace_count()
     refills = sum(c.refills for c in runner.counters)
     retrains = runner.counters[0].retrains
     for _ in range(EVALUATIONS - 16):
         runner.step()
     assert runner.counters[0].retrains > retrains  # the window holds retraining ...
     assert sum(c.refills for c in runner.counters) > refills  # ... and a refill
-    assert _TRACES["count"] == before
+    assert trace_count() == before
 
 
 def _synthetic_buffer(num: int, first_index: int, seed: int, learnable: bool):
