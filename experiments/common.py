@@ -142,3 +142,10 @@ def curve(runs: Sequence[Path], key: str) -> tuple[np.ndarray, np.ndarray]:
 def mean_std(values: np.ndarray) -> str:
     """``mean +- std`` as the paper writes it."""
     return f"{values.mean():.1f} ± {values.std():.1f}"
+
+
+def write_table(args: argparse.Namespace, name: str, lines: list[str]) -> None:
+    """The markdown table ``lines`` as ``results/<name><tag>.md``, and on stdout."""
+    text = "\n".join(lines)
+    (args.results / f"{name}{args.tag}.md").write_text(text + "\n")
+    print(text)

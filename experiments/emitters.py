@@ -21,7 +21,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from common import CONFIGS, arguments, curve, final, mean_std, run_grid  # noqa: E402
+from common import CONFIGS, arguments, curve, final, mean_std, run_grid, write_table  # noqa: E402
 
 EMITTERS = ("iso_line_dd", "cma_max_disagreement", "cma_min_disagreement", "cma_random_direction")
 PRIORITIES = {"novelty": (0.0, 1.0), "high_disagreement": (1.0, 0.0), "low_disagreement": (-1.0, 0.0)}  # (disagreement, novelty)
@@ -69,8 +69,7 @@ def main() -> None:
     axes[0, 0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(args.results / f"emitters{args.tag}.png", dpi=110)
-    (args.results / f"emitters{args.tag}.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_table(args, "emitters", lines)
 
 
 if __name__ == "__main__":

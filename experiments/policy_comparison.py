@@ -15,7 +15,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from common import CONFIGS, arguments, final, mean_std, run_grid  # noqa: E402
+from common import CONFIGS, arguments, final, mean_std, run_grid, write_table  # noqa: E402
 
 CONSTRAINTS = ("minimal", "contextual", "gradient_minimal", "gradient_contextual", "soft")
 PRIORITIES = {  # (safety, disagreement, novelty) weights
@@ -62,8 +62,7 @@ def main() -> None:
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(args.results / f"policy_comparison{args.tag}.png", dpi=120)
-    (args.results / f"policy_comparison{args.tag}.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_table(args, "policy_comparison", lines)
 
 
 if __name__ == "__main__":

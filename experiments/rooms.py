@@ -20,7 +20,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from common import CONFIGS, arguments, final, mean_std, metrics, run_arena, run_grid  # noqa: E402
+from common import CONFIGS, arguments, final, mean_std, metrics, run_arena, run_grid, write_table  # noqa: E402
 
 from rfqd_jax.plots import draw_trajectory  # noqa: E402
 
@@ -57,8 +57,7 @@ def main() -> None:
     fig.tight_layout()
     fig.savefig(args.results / f"rooms_qd_scores{args.tag}.png", dpi=120)
     plt.close(fig)
-    (args.results / f"rooms{args.tag}.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_table(args, "rooms", lines)
 
     fig, axes = plt.subplots(3, len(COLUMNS), figsize=(3 * len(COLUMNS), 9))
     for j, n in enumerate(COLUMNS):

@@ -18,7 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from common import CONFIGS, arguments, curve, final, mean_std, metrics, run_arena, run_grid  # noqa: E402
+from common import CONFIGS, arguments, curve, final, mean_std, metrics, run_arena, run_grid, write_table  # noqa: E402
 
 from rfqd_jax.plots import draw_trajectory  # noqa: E402
 
@@ -52,8 +52,7 @@ def main() -> None:
                 f"| {LABEL[alg]} | {mean_std(cols['resets'])} | {mean_std(cols['steps_outside'])} | {rec} | "
                 + " | ".join(PAPER[alg]) + " |"
             )
-    (args.results / f"table1{args.tag}.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_table(args, "table1", lines)
 
     fig, axes = plt.subplots(1, 3, figsize=(13, 4.5))
     for ax, (alg, dirs) in zip(axes, runs.items()):
