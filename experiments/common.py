@@ -13,6 +13,8 @@ from typing import Any
 import numpy as np
 
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
+# --jobs N processes share one GPU: each takes memory as it needs it instead of 75% up front
+os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
 
 RESULTS = Path(__file__).resolve().parent / "results"
 CONFIGS = Path(__file__).resolve().parent / "configs"
@@ -36,24 +38,25 @@ def arguments(description: str, default_budget: int) -> argparse.Namespace:
 
 
 def _run_one(config_path: str, overrides: list[str], run_dir: str) -> str:
+    from rfqd_jax.checkpoint import has_checkpoint
     from rfqd_jax.config import load_config
     from rfqd_jax.train import run
 
     if (Path(run_dir) / "archive.npz").exists():
         return run_dir  # finished earlier: reuse, so an interrupted sweep can be continued
     config = load_config(config_path, overrides + [f"loop.run_dir={run_dir}"])
-    run(config, progress=False, resume=(Path(run_dir) / "checkpoints").exists())
+    run(config, progress=False, resume=has_checkpoint(Path(run_dir)))
     return run_dir
 
 
 def _run_batch(config_path: str, overrides: list[str], variant_dir: str, seeds: list[int]) -> str:
     """The seeds of one variant as batched replications in ``variant_dir`` (resumed if started)."""
+    from rfqd_jax.checkpoint import has_checkpoint
     from rfqd_jax.config import load_config
-    from rfqd_jax.run_log import read_seeds
     from rfqd_jax.train import run_batched
 
     config = load_config(config_path, overrides + [f"loop.run_dir={variant_dir}"])
-    run_batched(config, seeds, progress=False, resume=read_seeds(Path(variant_dir)) is not None)
+    run_batched(config, seeds, progress=False, resume=has_checkpoint(Path(variant_dir)))
     return variant_dir
 
 
@@ -63,6 +66,7 @@ def _batch_seeds(variant_dir: Path, seeds: list[int], batched: bool) -> list[int
     A batch started earlier is continued with its own seeds (whatever ``batched`` says); with
     ``batched`` a new batch takes the unfinished seeds that have no single-seed run started.
     """
+    from rfqd_jax.checkpoint import has_checkpoint
     from rfqd_jax.run_log import read_seeds, seed_dir
 
     def finished(seed: int) -> bool:
@@ -73,7 +77,7 @@ def _batch_seeds(variant_dir: Path, seeds: list[int], batched: bool) -> list[int
         return earlier if not all(finished(s) for s in earlier) else []
     if not batched:
         return []
-    return [s for s in seeds if not finished(s) and not (seed_dir(variant_dir, s) / "checkpoints").exists()]
+    return [s for s in seeds if not finished(s) and not has_checkpoint(seed_dir(variant_dir, s))]
 
 
 def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namespace) -> dict[str, list[Path]]:

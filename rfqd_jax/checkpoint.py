@@ -45,7 +45,7 @@ def _digest(tree: Any) -> str:
         leaf = np.ascontiguousarray(np.asarray(leaf))
         sha.update(jax.tree_util.keystr(path).encode())
         sha.update(str(leaf.dtype).encode() + str(leaf.shape).encode())
-        sha.update(leaf.tobytes())
+        sha.update(memoryview(leaf).cast("B") if leaf.size else b"")  # no copy of the (large) replay buffer
     return sha.hexdigest()
 
 
@@ -85,6 +85,12 @@ def _file_digests(step_dir: Path) -> dict[str, str]:
     """SHA-256 of every file under ``step_dir/state`` (relative path to hex digest)."""
     files = sorted(p for p in (step_dir / "state").rglob("*") if p.is_file())
     return {str(p.relative_to(step_dir)): hashlib.sha256(p.read_bytes()).hexdigest() for p in files}
+
+
+def has_checkpoint(run_dir: Path) -> bool:
+    """Whether ``run_dir`` holds a complete checkpoint, i.e. a run that ``--resume`` can continue."""
+    root = Path(run_dir) / "checkpoints"
+    return root.is_dir() and any(p.name.isdigit() and (p / _FILE_DIGESTS).exists() for p in root.iterdir())
 
 
 class _Damaged(Exception):

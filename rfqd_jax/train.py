@@ -2,7 +2,7 @@
 
 Without ``--config`` the packaged quickstart config (a short RF-QD run on the CPU) is used.
 The run directory (``loop.run_dir`` or ``--run-dir``) receives ``config.yaml``,
-``metrics.csv`` (one row per real evaluation), ``tensorboard/``, ``checkpoints/`` (every
+``metrics.csv`` (one row per real evaluation), ``tensorboard/``, ``checkpoints/`` (at evaluation 0, every
 ``loop.checkpoint_every`` evaluations and on SIGINT/SIGTERM, last ``loop.keep_checkpoints``
 kept), ``archive.npz`` and the plots ``archive.png``, ``trajectory.png`` and ``curves.png``.
 ``--resume RUN_DIR`` continues a run from its newest intact checkpoint, exactly as the
@@ -150,6 +150,8 @@ def run(config: Config, progress: bool = True, resume: bool = False, allow_confi
         truncate_metrics(run_dir, restored.evaluation)
         rows = read_metrics(run_dir) if (run_dir / "metrics.csv").exists() else []
         print(f"resuming {run_dir} at evaluation {restored.evaluation}")
+    else:
+        checkpoints.save(runner)  # evaluation 0: a run killed before its first checkpoint can still be resumed
     write_config(config, run_dir)
     log: MetricsLog | None = MetricsLog(run_dir, list(rows[0])) if rows else None
     stop = _StopRequest()
@@ -231,8 +233,8 @@ def run_batched(
     runner = BatchedRunner(config, seeds)
     checkpoints = RunCheckpoints(run_dir, config.loop.keep_checkpoints)
     rows: list[list[dict[str, Any]]] = [[] for _ in seeds]
-    held = checkpoints.steps() or any((run_dir / name).exists() for name in ("seeds.yaml", "metrics.csv"))
-    if not resume and (held or any((d / "metrics.csv").exists() for d in dirs)):
+    held = checkpoints.steps() or any((d / "metrics.csv").exists() for d in [run_dir, *dirs])
+    if not resume and held:
         raise CheckpointError(f"{run_dir} already holds a run: continue it with --resume {run_dir} or pick another --run-dir")
     if resume:
         restored = checkpoints.restore(runner, allow_config_change)
@@ -240,6 +242,8 @@ def run_batched(
             truncate_metrics(d, restored.evaluation)
             seed_rows.extend(read_metrics(d) if (d / "metrics.csv").exists() else [])
         print(f"resuming {run_dir} at evaluation {restored.evaluation} ({len(seeds)} seeds)")
+    else:
+        checkpoints.save(runner)  # evaluation 0, as in run()
     write_config(config, run_dir)
     write_seeds(run_dir, seeds)
     for s, d in zip(seeds, dirs):

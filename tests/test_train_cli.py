@@ -56,25 +56,39 @@ def test_missing_config_file_is_a_clean_error(tmp_path):
     assert proc.returncode == 2 and "cannot be read" in proc.stderr and "Traceback" not in proc.stderr
 
 
+def _checkpoint_steps(run_dir) -> list[int]:
+    ckpt = run_dir / "checkpoints"
+    return [int(p.name) for p in ckpt.glob("*") if p.name.isdigit()] if ckpt.exists() else []
+
+
+def _logged_rows(run_dir) -> int:
+    path = run_dir / "metrics.csv"
+    return max(len(path.read_text().splitlines()) - 1, 0) if path.exists() else 0
+
+
+def _kill_when(args: list[str], ready) -> None:
+    """Start ``train ARGS``, SIGKILL it mid-step once ``ready()`` holds (it must not finish first)."""
+    proc = subprocess.Popen([sys.executable, "-m", "rfqd_jax.train", *args], env=ENV,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 600
+    while time.time() < deadline and proc.poll() is None and not ready():
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run finished before it could be killed"
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+
+
 @pytest.mark.slow
 def test_sigkill_and_resume_ends_bit_for_bit_identical(tmp_path):
-    common = TINY + ["loop.budget=30", "loop.checkpoint_every=5", "loop.keep_checkpoints=2"]
+    """Killed before its first periodic checkpoint, resumed, killed after one, resumed: as never killed."""
+    common = TINY + ["loop.budget=30", "loop.checkpoint_every=15", "loop.keep_checkpoints=2"]
     ref = _train("--run-dir", str(tmp_path / "ref"), *common)
     assert ref.returncode == 0, ref.stderr[-2000:]
     run_dir = tmp_path / "killed"
-    proc = subprocess.Popen([sys.executable, "-m", "rfqd_jax.train", "--run-dir", str(run_dir), *common], env=ENV,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 600
-    ckpt = run_dir / "checkpoints"
-    while time.time() < deadline and proc.poll() is None:
-        steps = [int(p.name) for p in ckpt.glob("*") if p.name.isdigit()] if ckpt.exists() else []
-        if steps and max(steps) >= 15:
-            break
-        time.sleep(0.05)
-    assert proc.poll() is None, "the run finished before it could be killed"
-    time.sleep(0.3)  # kill mid-step, after the checkpoint
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
+    _kill_when(["--run-dir", str(run_dir), *common], lambda: _logged_rows(run_dir) >= 1)
+    assert _checkpoint_steps(run_dir) == [0]  # only the one written before the first evaluation
+    _kill_when(["--resume", str(run_dir)], lambda: max(_checkpoint_steps(run_dir)) >= 15)
     resumed = _train("--resume", str(run_dir))
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert "resuming" in resumed.stdout
@@ -160,14 +174,16 @@ def test_batched_damaged_checkpoint_is_refused(tmp_path):
     run_dir = tmp_path / "run"
     proc = _train("--run-dir", str(run_dir), "--seeds", "0-1", *TINY, "loop.algorithm=vanilla_qd", "loop.budget=3")
     assert proc.returncode == 0, proc.stderr[-2000:]
-    state = run_dir / "checkpoints" / "3" / "state"
-    victim = max((p for p in state.rglob("*") if p.is_file()), key=lambda p: p.stat().st_size)
-    data = bytearray(victim.read_bytes())
-    data[len(data) // 2 : len(data) // 2 + 64] = bytes(64)
-    victim.write_bytes(bytes(data))
+    assert sorted(_checkpoint_steps(run_dir)) == [0, 3]
+    for step in (0, 3):
+        state = run_dir / "checkpoints" / str(step) / "state"
+        victim = max((p for p in state.rglob("*") if p.is_file()), key=lambda p: p.stat().st_size)
+        data = bytearray(victim.read_bytes())
+        data[len(data) // 2 : len(data) // 2 + 64] = bytes(64)
+        victim.write_bytes(bytes(data))
     resumed = _train("--resume", str(run_dir), timeout=300)
     assert resumed.returncode == 2
-    assert "error: no intact checkpoint to resume from (damaged: [3])" in resumed.stderr
+    assert "error: no intact checkpoint to resume from (damaged: [3, 0])" in resumed.stderr
     assert "checkpoint 3 is damaged (file digest mismatch)" in resumed.stdout
     assert "Traceback" not in resumed.stderr
 
