@@ -151,11 +151,13 @@ def check_batched_rf_qd() -> None:
 def check_batched_mjx() -> None:
     """Vanilla-QD on MJX: the per-seed data and model split over 4 devices run the behaviours.
 
-    Only placement, running and modes are asserted, not equality with one device. Measured
-    (seed 3, one column): with one seed per device the first behaviour ends 5.6e-3 m from the
-    one-device batch of 4, which agrees with the MuJoCo C world and the sequential MJX world to
-    2e-6 m; a one-device BatchedRunner of seed 3 alone is off by the same 5.6e-3 m, so the cause
-    is the one-seed MJX batch, not the device split (open; README "Several GPUs and hosts").
+    Only placement, running and modes are asserted, not equality with one device: the
+    behaviours are as close as differently rounded MJX programs allow, and seed 3's first
+    gait (one column) is within that rounding of a foot touchdown. Measured: with one seed
+    per device, as for a one-device BatchedRunner of seed 3 alone, its first behaviour ends
+    7.0e-3 m (x 5.6e-3 m) from the one-device batch of 4, the MuJoCo C world and the sequential
+    MJX world (these within 6e-6 m). The scene is the same (``tests/algorithms/test_replications.py``);
+    the C world itself ends on that branch for a 1e-5 change of the genotype's amplitudes.
     """
     extra = ("world.backend=mjx", "arena.kind=room", "arena.num_columns=1", "loop.algorithm=vanilla_qd", "loop.random_init=2")
     runner, rows = _batched(4, 3, *extra)

@@ -7,12 +7,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from mujoco import mjx
 
+from rfqd_jax import arenas
 from rfqd_jax.algorithms.loop import Runner
 from rfqd_jax.algorithms.replications import BatchedRunner
 from rfqd_jax.model.seed_training import train_seeds
 from rfqd_jax.seed_axis import stack_trees
-from rfqd_jax.world.seed_worlds import MjxSeedWorlds, MujocoSeedWorlds
+from rfqd_jax.qd.repertoire import is_filled
+from rfqd_jax.world.seed_worlds import MjxSeedWorlds, MujocoSeedWorlds, _stack_models
 from rfqd_jax.config import ArenaConfig, Config, ControllerConfig, ModelConfig, WorldConfig, load_config
 from rfqd_jax.model.replay_buffer import init_buffer
 from rfqd_jax.model.training import init_model_state, train
@@ -28,6 +31,8 @@ SMALL_CIRCLE = ["arena.radius=0.4", "arena.reset_margin=0.15"]
 # last bit, and Adam's normalised steps carry those bits up; everything else is exact.
 MODEL_FIELDS = {"disagreement": 5e-3}
 BACKEND_TOLERANCE_M = 0.01
+# A room with one seeded column per seed, as in tests/sharding_checks.check_batched_mjx.
+ROOM = ["arena.kind=room", "arena.num_columns=1"]
 
 def _config(algorithm: str, *extra: str) -> Config:
     return load_config(overrides=TINY + SMALL_CIRCLE + [f"loop.algorithm={algorithm}", *extra])
@@ -190,3 +195,61 @@ def test_mjx_seed_worlds_have_their_own_scene_data_and_resets():
     rows = [runner.step() for _ in range(3)]
     assert [r["mode"] for r in rows[-1]] == ["variation", "variation"]
     assert all(np.isfinite(r["x"]) and r["evaluation"] == 3 for r in rows[-1])
+
+
+def _leaves(tree: object) -> list:
+    """Leaves of ``tree``, None (an unmapped vmap axis) kept as a leaf."""
+    return jax.tree_util.tree_leaves(tree, is_leaf=lambda x: x is None)
+
+
+def test_one_seed_mjx_batch_holds_the_scene_of_that_seed_in_a_larger_batch():
+    """Seed 3 alone (every model leaf shared) and beside seed 0 (geom leaves stacked) run one scene.
+
+    Model leaves, reset data and obstacles of seed 3 equal its own ``mjx.put_model`` and reset
+    data in both batches, so the 5.6 mm between the two programs' first behaviours of seed 3
+    is rounding, not another scene (the next test).
+    """
+    config = _config("vanilla_qd", "world.backend=mjx", *ROOM)
+    columns = [arenas.columns(arenas.build_arena(config.arena, seed)) for seed in (0, 3)]
+    scenes = [build_scene(config.world, config.arena, c) for c in columns]
+    models = [mjx.put_model(scene.model) for scene in scenes]
+    alone, alone_axes = _stack_models(models[1:])
+    pair, pair_axes = _stack_models(models)
+    assert all(axis is None for axis in _leaves(alone_axes))
+    assert 0 in _leaves(pair_axes)  # the two column layouts differ
+    for own, one, two, axis in zip(_leaves(models[1]), _leaves(alone), _leaves(pair), _leaves(pair_axes)):
+        np.testing.assert_array_equal(np.asarray(one), np.asarray(own))
+        np.testing.assert_array_equal(np.asarray(two[1] if axis == 0 else two), np.asarray(own))
+    np.testing.assert_array_equal(scenes[0].obstacle_geoms, scenes[1].obstacle_geoms)
+    one_data = MjxSeedWorlds(scenes[1:], config.world, config.controller).get_state()["mjx_data"]
+    two_data = MjxSeedWorlds(scenes, config.world, config.controller).get_state()["mjx_data"]
+    for one, two in zip(_leaves(one_data), _leaves(two_data)):
+        np.testing.assert_array_equal(one[0], two[1])
+
+
+def test_a_foot_touchdown_splits_nearby_gaits_of_seed_3_by_millimetres():
+    """Seed 3's first gait (room, one column, MuJoCo C): its end jumps by mm for genotypes 1e-5 apart.
+
+    Measured: foot_4 reaches the floor in one 5 ms substep or the next (2.2 s into the
+    behaviour; the column is 1.2 m away), and the end lands on one of a few branches 4 or
+    7 mm apart. Before that touchdown the MJX program of seed 3 alone is 1.2e-3 rad/s from the
+    C world in the joint velocities (the sequential MJX world 3.5e-4), as far as a 1e-5
+    genotype change takes the C world (2e-4 to 2.4e-3): it lands on the 7 mm branch (x 5.6 mm
+    off), where the C world also ends, to 1e-5 m, for the first of these 1e-5 changes.
+    """
+    runner = Runner(replace(_config("vanilla_qd", *ROOM), seed=3))
+    row = runner.step()
+    genotype = np.asarray(runner.arrays.real.genotypes)[np.asarray(is_filled(runner.arrays.real))][0]
+    amplitudes = np.zeros(36, np.float32)
+    amplitudes[0::3] = 1.0  # amplitudes only: the phases and duties stay on their samples
+    directions = amplitudes * np.random.default_rng(0).standard_normal((8, 36)).astype(np.float32)
+    moved = {}
+    for scale in (1e-6, 1e-5):
+        ends = []
+        for direction in directions:
+            runner.world.reset()
+            result = runner.world.execute(jnp.asarray(genotype + np.float32(scale) * direction))
+            ends.append(np.asarray(result.end_pose[:2]))
+        moved[scale] = np.linalg.norm(np.array(ends) - [row["x"], row["y"]], axis=1)
+    assert moved[1e-6].max() < 1e-5  # continuous nearby ...
+    assert moved[1e-5].min() < 1e-4 and moved[1e-5].max() > 3e-3  # ... and a jump 1e-5 away
