@@ -226,7 +226,7 @@ def cvt_repertoire(
     lo, hi = _bounds(lower, upper, len(lower))
     # On the host CPU: GPU scatter-adds (segment_sum) are not deterministic, and the same seed
     # must give the same cells on every machine.
-    with jax.default_device(jax.devices("cpu")[0]):
+    with jax.default_device(jax.local_devices(backend="cpu")[0]):
         samples = jax.random.uniform(
             jax.random.key(seed), (num_samples, len(lo)), minval=jnp.asarray(lo), maxval=jnp.asarray(hi)
         )
