@@ -1,7 +1,8 @@
 """Atomic, verified checkpoints of a whole run with orbax's CheckpointManager.
 
 A checkpoint at evaluation ``n`` holds the device state (:class:`LoopArrays`: archive,
-candidate buffer, model and optimiser, replay buffer; the RNG key as ``key_data``), the
+candidate buffer, model and optimiser, the filled slots of the replay buffer (the rest are
+empty by construction and restored as such); the RNG key as ``key_data``), the
 world's simulator state, and a JSON of the Python side (counters, the resolved config, a
 SHA-256 of every array and one of the JSON side). A batched run (:class:`BatchedRunner`)
 saves the same with a leading seed axis on every array, one counters mapping per seed and
@@ -27,6 +28,7 @@ from rfqd_jax.algorithms.counters import Counters
 from rfqd_jax.algorithms.loop import LoopArrays, Runner
 from rfqd_jax.algorithms.replications import BatchedRunner
 from rfqd_jax.config import config_to_dict
+from rfqd_jax.model.replay_buffer import ReplayBuffer, init_buffer
 from rfqd_jax.sharding import shard_leading
 
 
@@ -34,9 +36,39 @@ class CheckpointError(RuntimeError):
     """No usable checkpoint, or one that does not belong to this config."""
 
 
-def _to_saveable(arrays: LoopArrays, world_state: dict[str, Any]) -> dict[str, Any]:
-    leaves = arrays.replace(key=jax.random.key_data(arrays.key))
+_RING_FIELDS = ("inputs", "targets", "valid", "insertion_index")
+"""The replay buffer's per-slot arrays: only their filled rows are saved."""
+
+
+def filled_rows(buffer: ReplayBuffer) -> int:
+    """Slots ``[0, rows)`` hold every transition of ``buffer`` (any seed's, if it has a seed axis).
+
+    A ring buffer fills from slot 0, so the rest are still as :func:`init_buffer` made them.
+    At least one row: orbax refuses arrays of size zero.
+    """
+    capacity = buffer.valid.shape[-1]
+    return int(min(max(int(np.max(np.asarray(buffer.count))), 1), capacity))
+
+
+def _to_saveable(arrays: LoopArrays, world_state: dict[str, Any], rows: int) -> dict[str, Any]:
+    """Host arrays to save: the replay buffer cut to its first ``rows`` slots (its capacity axis)."""
+    axis = arrays.buffer.valid.ndim - 1  # 0, or 1 behind a seed axis
+    cut = {f: getattr(arrays.buffer, f)[(slice(None),) * axis + (slice(0, rows),)] for f in _RING_FIELDS}
+    leaves = arrays.replace(key=jax.random.key_data(arrays.key), buffer=arrays.buffer.replace(**cut))
     return {"arrays": jax.tree_util.tree_map(np.asarray, leaves), "world": jax.tree_util.tree_map(np.asarray, world_state)}
+
+
+def _refill(saved: ReplayBuffer, like: ReplayBuffer, model_step: int) -> ReplayBuffer:
+    """``saved`` (rows cut) back at the capacity of ``like``, the cut-off slots empty."""
+    empty = init_buffer(like.valid.shape[-1], model_step)
+    full = {}
+    for f in _RING_FIELDS:
+        part, blank = np.asarray(getattr(saved, f)), np.asarray(getattr(empty, f))
+        axis = part.ndim - blank.ndim
+        whole = np.array(np.broadcast_to(blank, np.shape(getattr(like, f))))
+        whole[(slice(None),) * axis + (slice(0, part.shape[axis]),)] = part
+        full[f] = whole
+    return saved.replace(**full)
 
 
 def _digest(tree: Any) -> str:
@@ -111,8 +143,9 @@ class RunCheckpoints:
 
     def save(self, runner: AnyRunner) -> None:
         """Checkpoint ``runner`` at its current evaluation (blocking until written)."""
-        tree = _to_saveable(runner.arrays, runner.world.get_state())
-        python = _python_state(runner)
+        rows = filled_rows(runner.arrays.buffer)
+        tree = _to_saveable(runner.arrays, runner.world.get_state(), rows)
+        python = {**_python_state(runner), "buffer_rows": rows}
         meta = {**python, "digest": _digest(tree), "python_digest": _json_digest(python)}
         args = ocp.args.Composite(state=ocp.args.StandardSave(tree), meta=ocp.args.JsonSave(meta))
         step = _evaluation(runner)
@@ -131,17 +164,17 @@ class RunCheckpoints:
                 seeds (or of a batched run into a sequential one and back), or the
                 checkpoint's config differs from ``runner.config`` (unless ``allow_config_change``).
         """
-        template = _to_saveable(runner.arrays, runner.world.get_state())
         skipped: list[int] = []
         for step in reversed(self.steps()):
             try:
-                python, tree = self._load(step, template, runner, allow_config_change)
+                python, tree = self._load(step, runner, allow_config_change)
             except _Damaged as err:
                 print(f"checkpoint {step} is damaged ({err}); trying the previous one")
                 skipped.append(step)
                 continue
             arrays = tree["arrays"]
-            runner.arrays = jax.tree_util.tree_map(jax.numpy.asarray, arrays).replace(
+            buffer = _refill(arrays.buffer, runner.arrays.buffer, runner.config.model.model_step)
+            runner.arrays = jax.tree_util.tree_map(jax.numpy.asarray, arrays.replace(buffer=buffer)).replace(
                 key=jax.random.wrap_key_data(jax.numpy.asarray(arrays.key))
             )
             runner.world.set_state(tree["world"])
@@ -154,10 +187,8 @@ class RunCheckpoints:
             return Restored(evaluation=step, skipped=skipped)
         raise CheckpointError("no intact checkpoint to resume from" + (f" (damaged: {skipped})" if skipped else ""))
 
-    def _load(
-        self, step: int, template: dict[str, Any], runner: AnyRunner, allow_config_change: bool
-    ) -> tuple[dict[str, Any], dict[str, Any]]:
-        """The verified JSON side and arrays of checkpoint ``step``.
+    def _load(self, step: int, runner: AnyRunner, allow_config_change: bool) -> tuple[dict[str, Any], dict[str, Any]]:
+        """The verified JSON side and arrays of checkpoint ``step`` (the replay buffer as saved, cut).
 
         Raises:
             _Damaged: unreadable, or a digest that does not match.
@@ -165,7 +196,7 @@ class RunCheckpoints:
         """
         try:
             meta = self._manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
-            python = {key: meta[key] for key in ("config", "counters", "seeds") if key in meta}
+            python = {key: meta[key] for key in ("config", "counters", "seeds", "buffer_rows") if key in meta}
         except Exception as err:  # orbax/tensorstore raise many kinds on damaged files
             raise _Damaged(type(err).__name__) from err
         # Checkpoints written before python_digest existed carry only the array digest.
@@ -183,6 +214,8 @@ class RunCheckpoints:
                 raise _Damaged("file digests unreadable") from err
             if _file_digests(self._root / str(step)) != expected:
                 raise _Damaged("file digest mismatch")
+        rows = python.get("buffer_rows", runner.arrays.buffer.valid.shape[-1])  # older checkpoints: every slot
+        template = _to_saveable(runner.arrays, runner.world.get_state(), rows)
         try:
             tree = self._manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(template)))["state"]
         except Exception as err:

@@ -1,5 +1,6 @@
 """Checkpoints: exact continuation, damaged checkpoints detected, config changes refused."""
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +45,21 @@ def test_restore_continues_exactly(tmp_path: Path):
     assert store.restore(fresh).evaluation == 12
     assert [fresh.step() for _ in range(8)] == expected
     np.testing.assert_array_equal(np.asarray(fresh.arrays.real.genotypes), np.asarray(runner.arrays.real.genotypes))
+
+
+@pytest.mark.parametrize("capacity", [100, 4000])  # a ring that has wrapped; one filled from slot 0 up to 360
+def test_only_the_filled_replay_slots_are_saved_and_restore_refills_the_rest(tmp_path: Path, capacity: int):
+    runner = _runner(f"model.replay_capacity={capacity}")
+    store, expected = _saved_at_12(runner, tmp_path)
+    meta = json.loads((tmp_path / "checkpoints" / "12" / "meta" / "metadata").read_text())
+    assert meta["buffer_rows"] == min(12 * 30, capacity)  # 30 transitions a behaviour (model step 10)
+    fresh = _runner(f"model.replay_capacity={capacity}")
+    fresh.step()  # a restore overwrites every slot, filled ones or not
+    store.restore(fresh)
+    assert fresh.arrays.buffer.inputs.shape[0] == capacity
+    assert int(np.asarray(fresh.arrays.buffer.valid).sum()) == min(12 * 30, capacity)
+    np.testing.assert_array_equal(np.asarray(fresh.arrays.buffer.insertion_index)[360:], -1)
+    assert [fresh.step() for _ in range(8)] == expected
 
 
 def test_damaged_newest_checkpoint_falls_back_to_the_previous(tmp_path: Path):
