@@ -37,14 +37,24 @@ def arguments(description: str, default_budget: int) -> argparse.Namespace:
     return parser.parse_args()
 
 
+def finished(run_dir: Path, budget: int) -> bool:
+    """Whether the run in ``run_dir`` has logged all ``budget`` evaluations (a stopped run has not)."""
+    from rfqd_jax.run_log import read_metrics
+
+    if not (run_dir / "archive.npz").exists():
+        return False
+    rows = read_metrics(run_dir)
+    return bool(rows) and rows[-1]["evaluation"] >= budget
+
+
 def _run_one(config_path: str, overrides: list[str], run_dir: str) -> str:
     from rfqd_jax.checkpoint import has_checkpoint
     from rfqd_jax.config import load_config
     from rfqd_jax.train import run
 
-    if (Path(run_dir) / "archive.npz").exists():
-        return run_dir  # finished earlier: reuse, so an interrupted sweep can be continued
     config = load_config(config_path, overrides + [f"loop.run_dir={run_dir}"])
+    if finished(Path(run_dir), config.loop.budget):
+        return run_dir  # finished earlier: reuse, so an interrupted sweep can be continued
     run(config, progress=False, resume=has_checkpoint(Path(run_dir)))
     return run_dir
 
@@ -60,7 +70,7 @@ def _run_batch(config_path: str, overrides: list[str], variant_dir: str, seeds: 
     return variant_dir
 
 
-def _batch_seeds(variant_dir: Path, seeds: list[int], batched: bool) -> list[int]:
+def _batch_seeds(variant_dir: Path, seeds: list[int], batched: bool, budget: int) -> list[int]:
     """The seeds of ``variant_dir`` to run as one batch; the other unfinished ones run one by one.
 
     A batch started earlier is continued with its own seeds (whatever ``batched`` says); with
@@ -69,15 +79,15 @@ def _batch_seeds(variant_dir: Path, seeds: list[int], batched: bool) -> list[int
     from rfqd_jax.checkpoint import has_checkpoint
     from rfqd_jax.run_log import read_seeds, seed_dir
 
-    def finished(seed: int) -> bool:
-        return (seed_dir(variant_dir, seed) / "archive.npz").exists()
+    def done(seed: int) -> bool:
+        return finished(seed_dir(variant_dir, seed), budget)
 
     earlier = read_seeds(variant_dir)
     if earlier is not None:
-        return earlier if not all(finished(s) for s in earlier) else []
+        return earlier if not all(done(s) for s in earlier) else []
     if not batched:
         return []
-    return [s for s in seeds if not finished(s) and not has_checkpoint(seed_dir(variant_dir, s))]
+    return [s for s in seeds if not done(s) and not has_checkpoint(seed_dir(variant_dir, s))]
 
 
 def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namespace) -> dict[str, list[Path]]:
@@ -95,11 +105,11 @@ def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namesp
         variant_dir = args.runs / f"{config.stem}{args.tag}" / name
         overrides = list(args.overrides) + extra + [f"loop.budget={args.budget}"]
         dirs[name] = [seed_dir(variant_dir, s) for s in seeds]
-        batch = _batch_seeds(variant_dir, seeds, args.batched)
+        batch = _batch_seeds(variant_dir, seeds, args.batched, args.budget)
         if batch:
             jobs[(name, tuple(batch))] = (_run_batch, str(config), overrides, str(variant_dir), batch)
         alone = [s for s in seeds if s not in batch]
-        outside = [s for s in alone if not (seed_dir(variant_dir, s) / "archive.npz").exists()]
+        outside = [s for s in alone if not finished(seed_dir(variant_dir, s), args.budget)]
         if args.batched and outside:
             why = "not in the batch begun earlier" if read_seeds(variant_dir) is not None else "single-seed runs begun earlier"
             print(f"{name}: seeds {outside} are {why} in {variant_dir}; running them one by one")

@@ -75,3 +75,16 @@ def test_table1_batched_gives_the_per_seed_layout_and_table(per_seed_sweep, tmp_
     again = _table1(tmp_path, "--batched", timeout=300)
     assert again.returncode == 0 and len(logs) == 6
     assert [p.stat().st_mtime_ns for p in logs] == stamps
+
+
+def test_a_stopped_run_is_not_taken_for_a_finished_one(tmp_path, monkeypatch):
+    """A run stopped by SIGTERM writes its archive too; only its log says it is not done."""
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    from common import finished
+
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    assert not finished(run_dir, 3)
+    (run_dir / "metrics.csv").write_text("evaluation,x\n1,0.5\n2,0.25\n")
+    (run_dir / "archive.npz").write_bytes(b"")
+    assert not finished(run_dir, 3) and finished(run_dir, 2)
