@@ -6,6 +6,7 @@ import argparse
 import concurrent.futures as futures
 import multiprocessing
 import os
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -115,12 +116,25 @@ def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namesp
             print(f"{name}: seeds {outside} are {why} in {variant_dir}; running them one by one")
         for seed in alone:
             jobs[(name, (seed,))] = (_run_one, str(config), overrides + [f"seed={seed}"], str(seed_dir(variant_dir, seed)))
+    from rfqd_jax.checkpoint import CheckpointError
+    from rfqd_jax.config import ConfigError
+
     ctx = multiprocessing.get_context("spawn")
+    failed: list[str] = []
     with futures.ProcessPoolExecutor(max_workers=args.jobs, mp_context=ctx) as pool:
         done = {key: pool.submit(*job) for key, job in jobs.items()}
         for (name, job_seeds), fut in done.items():
-            fut.result()
-            print(f"finished {name} seed{'s' if len(job_seeds) > 1 else ''} {', '.join(map(str, job_seeds))}")
+            which = f"{name} seed{'s' if len(job_seeds) > 1 else ''} {', '.join(map(str, job_seeds))}"
+            try:
+                fut.result()
+            except (CheckpointError, ConfigError) as err:  # the runs left are kept as they are
+                failed.append(f"error: {which}: {err}")
+                continue
+            print(f"finished {which}")
+    if failed:
+        print("\n".join(failed), file=sys.stderr)
+        print("(a run directory holds a run of another config: pick another --runs or --tag)", file=sys.stderr)
+        raise SystemExit(2)
     return dirs
 
 

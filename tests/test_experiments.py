@@ -88,3 +88,12 @@ def test_a_stopped_run_is_not_taken_for_a_finished_one(tmp_path, monkeypatch):
     (run_dir / "metrics.csv").write_text("evaluation,x\n1,0.5\n2,0.25\n")
     (run_dir / "archive.npz").write_bytes(b"")
     assert not finished(run_dir, 3) and finished(run_dir, 2)
+
+
+@pytest.mark.slow
+def test_a_sweep_over_runs_of_another_budget_exits_2_without_traceback(per_seed_sweep):
+    """Finished runs of budget 10 are not silently reused for budget 12, nor is a traceback printed."""
+    proc = _table1(per_seed_sweep, "--budget", "12", timeout=600)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert "error: vanilla_qd seed 0: the run was started with a different config (changed: loop.budget)" in proc.stderr
+    assert "Traceback" not in proc.stderr
