@@ -54,8 +54,6 @@ def _run_one(config_path: str, overrides: list[str], run_dir: str) -> str:
     from rfqd_jax.train import run
 
     config = load_config(config_path, overrides + [f"loop.run_dir={run_dir}"])
-    if finished(Path(run_dir), config.loop.budget):
-        return run_dir  # finished earlier: reuse, so an interrupted sweep can be continued
     run(config, progress=False, resume=has_checkpoint(Path(run_dir)))
     return run_dir
 
@@ -109,11 +107,11 @@ def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namesp
         batch = _batch_seeds(variant_dir, seeds, args.batched, args.budget)
         if batch:
             jobs[(name, tuple(batch))] = (_run_batch, str(config), overrides, str(variant_dir), batch)
-        alone = [s for s in seeds if s not in batch]
-        outside = [s for s in alone if not finished(seed_dir(variant_dir, s), args.budget)]
-        if args.batched and outside:
+        # finished runs are reused, so an interrupted sweep can be continued
+        alone = [s for s in seeds if s not in batch and not finished(seed_dir(variant_dir, s), args.budget)]
+        if args.batched and alone:
             why = "not in the batch begun earlier" if read_seeds(variant_dir) is not None else "single-seed runs begun earlier"
-            print(f"{name}: seeds {outside} are {why} in {variant_dir}; running them one by one")
+            print(f"{name}: seeds {alone} are {why} in {variant_dir}; running them one by one")
         for seed in alone:
             jobs[(name, (seed,))] = (_run_one, str(config), overrides + [f"seed={seed}"], str(seed_dir(variant_dir, seed)))
     from rfqd_jax.checkpoint import CheckpointError

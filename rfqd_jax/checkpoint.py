@@ -120,9 +120,13 @@ def _file_digests(step_dir: Path) -> dict[str, str]:
 
 
 def has_checkpoint(run_dir: Path) -> bool:
-    """Whether ``run_dir`` holds a complete checkpoint, i.e. a run that ``--resume`` can continue."""
+    """Whether ``run_dir`` holds a checkpoint that :meth:`RunCheckpoints.steps` lists (a run to resume).
+
+    Orbax commits a checkpoint by renaming its temporary directory to the step number; this
+    looks for such a directory without opening a manager (which would create ``checkpoints/``).
+    """
     root = Path(run_dir) / "checkpoints"
-    return root.is_dir() and any(p.name.isdigit() and (p / _FILE_DIGESTS).exists() for p in root.iterdir())
+    return root.is_dir() and any(p.is_dir() and p.name.isdigit() for p in root.iterdir())
 
 
 class _Damaged(Exception):
