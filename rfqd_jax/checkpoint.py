@@ -247,9 +247,17 @@ def _check_belongs(python: dict[str, Any], runner: AnyRunner, allow_config_chang
         )
 
 
+BOOKKEEPING = ("budget", "log_every", "checkpoint_every", "keep_checkpoints", "run_dir")
+"""``loop`` keys that decide when a run stops, logs and saves, and where, never what it computes:
+a resume may change them (``loop.budget=20000`` extends a finished run exactly as a run begun
+with that budget would have gone on)."""
+
+
 def _what_it_computes(config: dict[str, Any]) -> dict[str, Any]:
-    """A config mapping without ``parallel``: a run may resume on other devices."""
-    return {k: v for k, v in config.items() if k != "parallel"}
+    """A config mapping without ``parallel`` (a run may resume on other devices) and bookkeeping."""
+    out = {k: v for k, v in config.items() if k != "parallel"}
+    out["loop"] = {k: v for k, v in out.get("loop", {}).items() if k not in BOOKKEEPING}
+    return out
 
 
 def _diff(a: Any, b: Any, prefix: str = "") -> list[str]:

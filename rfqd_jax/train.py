@@ -6,7 +6,9 @@ The run directory (``loop.run_dir`` or ``--run-dir``) receives ``config.yaml``,
 evaluation 0, every ``loop.checkpoint_every`` evaluations and on SIGINT/SIGTERM, last
 ``loop.keep_checkpoints`` kept), ``archive.npz`` and the plots ``archive.png``,
 ``trajectory.png`` and ``curves.png``. ``--resume RUN_DIR`` continues a run from its newest
-intact checkpoint, exactly as the uninterrupted run would have gone on. An invalid config
+intact checkpoint, exactly as the uninterrupted run would have gone on; ``--resume RUN_DIR
+loop.budget=N`` extends a finished run to N evaluations (the ``loop`` bookkeeping keys may change
+on resume, any other setting needs ``--allow-config-change``). An invalid config
 prints one line naming the key and what is allowed, and exits with status 2.
 
 ``--seeds SPEC`` (e.g. ``0-9`` or ``0,3,7``) runs those seeds as batched replications in one

@@ -94,6 +94,20 @@ def test_resume_with_another_config_is_refused(tmp_path: Path):
     assert store.restore(other, allow_config_change=True).evaluation == 1
 
 
+def test_a_finished_run_resumed_with_a_larger_budget_goes_on_as_one_begun_with_it(tmp_path: Path):
+    short = _runner("loop.budget=12", "loop.log_every=3")
+    for _ in range(12):
+        short.step()
+    assert short.done
+    store = RunCheckpoints(tmp_path, keep=1)
+    store.save(short)
+    longer = _runner("loop.budget=20", "loop.checkpoint_every=7")
+    assert store.restore(longer).evaluation == 12 and not longer.done
+    reference = _runner("loop.budget=20")
+    rows = [reference.step() for _ in range(20)][12:]
+    assert [longer.step() for _ in range(8)] == rows and longer.done
+
+
 def test_no_checkpoint_is_an_error(tmp_path: Path):
     with pytest.raises(CheckpointError, match="no intact checkpoint"):
         RunCheckpoints(tmp_path, keep=1).restore(_runner())

@@ -91,9 +91,15 @@ def test_a_stopped_run_is_not_taken_for_a_finished_one(tmp_path, monkeypatch):
 
 
 @pytest.mark.slow
-def test_a_sweep_over_runs_of_another_budget_exits_2_without_traceback(per_seed_sweep):
-    """Finished runs of budget 10 are not silently reused for budget 12, nor is a traceback printed."""
-    proc = _table1(per_seed_sweep, "--budget", "12", timeout=600)
-    assert proc.returncode == 2, proc.stderr[-2000:]
-    assert "error: vanilla_qd seed 0: the run was started with a different config (changed: loop.budget)" in proc.stderr
-    assert "Traceback" not in proc.stderr
+def test_a_larger_budget_extends_the_finished_runs_and_another_config_is_refused(per_seed_sweep):
+    """Runs of budget 10 go on to 12 (resumed, not begun again); other settings are one line each, exit 2."""
+    refused = _table1(per_seed_sweep, "--budget", "12", "selection.novelty_weight=0.5", timeout=600)
+    assert refused.returncode == 2, refused.stderr[-2000:]
+    assert "error: vanilla_qd seed 0: the run was started with a different config (changed: selection.novelty_weight)" in refused.stderr
+    assert "Traceback" not in refused.stderr
+    extended = _table1(per_seed_sweep, "--budget", "12", timeout=600)
+    assert extended.returncode == 0, extended.stderr[-2000:]
+    logs = sorted((per_seed_sweep / "runs").rglob("metrics.csv"))
+    assert len(logs) == 6
+    for log in logs:
+        assert [row["evaluation"] for row in csv.DictReader(log.open())] == [str(e) for e in range(1, 13)]
