@@ -1,0 +1,67 @@
+"""Why does the CMA ellipsoid test stall on a GPU? f after 900 generations under four variants.
+
+`tests/qd/test_cma_emitter.py::test_rotated_ellipsoid_converges_and_learns_the_inverse_hessian`
+reaches f ~ 2e-11 on the CPU but 2.6e-8 on an H100 (session 4), with its objective at full
+float32. Rounding the emitter's matmul inputs to TF32 on the CPU does NOT reproduce the stall
+(1.9e-11), so this separates the remaining suspects on the GPU: all matmuls at "highest", the
+eigendecomposition on the host CPU (float64), and the whole run on the host CPU.
+Run from the repository root: ``python benchmarks/gpu/cma_ellipsoid.py``.
+"""
+
+import contextlib
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+sys.path.insert(0, "tests/qd")
+sys.path.insert(0, ".")
+import test_cma_emitter as t  # noqa: E402  (the test's own minimiser and constants)
+
+from rfqd_jax.qd import cma_emitter  # noqa: E402
+
+ORIGINAL_EIGEN = cma_emitter._eigen
+
+
+def _host_eigh(cov: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """``_eigen`` with the decomposition in float64 numpy on the host."""
+
+    def eigh(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        values, vectors = np.linalg.eigh(np.asarray(c, np.float64))
+        return vectors.astype(np.float32), np.sqrt(np.maximum(values, 0.0)).astype(np.float32)
+
+    shapes = (jax.ShapeDtypeStruct(cov.shape, jnp.float32), jax.ShapeDtypeStruct(cov.shape[:1], jnp.float32))
+    return jax.pure_callback(eigh, shapes, cov, vmap_method="sequential")
+
+
+def final_f() -> np.ndarray:
+    rotation = np.linalg.qr(np.random.default_rng(0).normal(size=(t.N, t.N)))[0]
+    scales = 1e4 ** (np.arange(t.N) / (t.N - 1) / 2)
+    rot, sc = jnp.asarray(rotation, jnp.float32), jnp.asarray(scales, jnp.float32)
+
+    def ellipsoid(x: jax.Array) -> jax.Array:
+        return jnp.sum((jnp.matmul(x - 0.3, rot, precision=jax.lax.Precision.HIGHEST) * sc) ** 2, axis=-1)
+
+    return np.asarray(ellipsoid(t.minimise(ellipsoid, 900, 2).mean))
+
+
+def main() -> None:
+    cpu = jax.local_devices(backend="cpu")[0]
+    variants = {
+        "as in the test": contextlib.nullcontext,
+        "matmul precision highest": lambda: jax.default_matmul_precision("highest"),
+        "eigh on the host (float64)": contextlib.nullcontext,
+        "whole run on the host CPU": lambda: jax.default_device(cpu),
+    }
+    print(f"| variant ({jax.devices()[0].device_kind}) | f seed 0 | f seed 1 |\n| :--- | ---: | ---: |")
+    for name, context in variants.items():
+        cma_emitter._eigen = _host_eigh if name.startswith("eigh") else ORIGINAL_EIGEN
+        jax.clear_caches()
+        with context():
+            f = final_f()
+        print(f"| {name} | {f[0]:.2e} | {f[1]:.2e} |")
+
+
+if __name__ == "__main__":
+    main()
