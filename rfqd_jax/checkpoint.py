@@ -166,7 +166,9 @@ class RunCheckpoints:
         Raises:
             CheckpointError: no checkpoint, every checkpoint damaged, a checkpoint of other
                 seeds (or of a batched run into a sequential one and back), or the
-                checkpoint's config differs from ``runner.config`` (unless ``allow_config_change``).
+                checkpoint's config differs from ``runner.config`` (unless ``allow_config_change``;
+                the :data:`BOOKKEEPING` keys of ``loop`` may differ), or the checkpoint is past
+                ``runner.config.loop.budget``.
         """
         skipped: list[int] = []
         for step in reversed(self.steps()):
@@ -176,6 +178,11 @@ class RunCheckpoints:
                 print(f"checkpoint {step} is damaged ({err}); trying the previous one")
                 skipped.append(step)
                 continue
+            if step > runner.config.loop.budget:
+                raise CheckpointError(
+                    f"the run has made {step} evaluations, more than loop.budget={runner.config.loop.budget}: "
+                    "a budget can be raised on resume, not lowered"
+                )
             arrays = tree["arrays"]
             buffer = _refill(arrays.buffer, runner.arrays.buffer, runner.config.model.model_step)
             runner.arrays = jax.tree_util.tree_map(jax.numpy.asarray, arrays.replace(buffer=buffer)).replace(

@@ -106,6 +106,8 @@ def test_a_finished_run_resumed_with_a_larger_budget_goes_on_as_one_begun_with_i
     reference = _runner("loop.budget=20")
     rows = [reference.step() for _ in range(20)][12:]
     assert [longer.step() for _ in range(8)] == rows and longer.done
+    with pytest.raises(CheckpointError, match="more than loop.budget=10: a budget can be raised on resume, not lowered"):
+        store.restore(_runner("loop.budget=10"))
 
 
 def test_no_checkpoint_is_an_error(tmp_path: Path):
