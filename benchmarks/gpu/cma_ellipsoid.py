@@ -36,6 +36,7 @@ def _host_eigh(cov: jax.Array) -> tuple[jax.Array, jax.Array]:
 
 
 def final_f() -> np.ndarray:
+    """(2,) f of the test's rotated ellipsoid at the mean after 900 generations, seeds 0 and 1."""
     rotation = np.linalg.qr(np.random.default_rng(0).normal(size=(t.N, t.N)))[0]
     scales = 1e4 ** (np.arange(t.N) / (t.N - 1) / 2)
     rot, sc = jnp.asarray(rotation, jnp.float32), jnp.asarray(scales, jnp.float32)
