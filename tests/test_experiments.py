@@ -98,11 +98,11 @@ def test_a_larger_budget_extends_the_finished_runs_and_another_config_is_refused
     assert "error: vanilla_qd seed 0: the run was started with a different config (changed: selection.novelty_weight)" in refused.stderr
     assert "Traceback" not in refused.stderr
     logs = sorted((per_seed_sweep / "runs").rglob("metrics.csv"))
+    assert len(logs) == 6
     first_ten = [log.read_text().splitlines() for log in logs]
     extended = _table1(per_seed_sweep, "--budget", "12", timeout=600)
     assert extended.returncode == 0, extended.stderr[-2000:]
     assert extended.stdout.count("at evaluation 10") == 6
-    assert len(logs) == 6
     for log, before in zip(logs, first_ten):
         assert log.read_text().splitlines()[:11] == before  # header and evaluations 1-10 as they were
         assert [row["evaluation"] for row in csv.DictReader(log.open())] == [str(e) for e in range(1, 13)]

@@ -37,13 +37,7 @@ def _host_eigh(cov: jax.Array) -> tuple[jax.Array, jax.Array]:
 
 def final_f() -> np.ndarray:
     """(2,) f of the test's rotated ellipsoid at the mean after 900 generations, seeds 0 and 1."""
-    rotation = np.linalg.qr(np.random.default_rng(0).normal(size=(t.N, t.N)))[0]
-    scales = 1e4 ** (np.arange(t.N) / (t.N - 1) / 2)
-    rot, sc = jnp.asarray(rotation, jnp.float32), jnp.asarray(scales, jnp.float32)
-
-    def ellipsoid(x: jax.Array) -> jax.Array:
-        return jnp.sum((jnp.matmul(x - 0.3, rot, precision=jax.lax.Precision.HIGHEST) * sc) ** 2, axis=-1)
-
+    ellipsoid, _ = t.rotated_ellipsoid()
     return np.asarray(ellipsoid(t.minimise(ellipsoid, 900, 2).mean))
 
 

@@ -42,7 +42,8 @@ def test_sphere_converges() -> None:
     assert np.all(np.asarray(states.sigma) < 1e-3)
 
 
-def test_rotated_ellipsoid_converges_and_learns_the_inverse_hessian() -> None:
+def rotated_ellipsoid() -> tuple[Callable[[jax.Array], jax.Array], np.ndarray]:
+    """A rotated ellipsoid f(x) (..., N) -> (...) with its minimum 0 at 0.3 * 1, and its (N, N) Hessian."""
     rotation = np.linalg.qr(np.random.default_rng(0).normal(size=(N, N)))[0]
     scales = 1e4 ** (np.arange(N) / (N - 1) / 2)  # Hessian condition number 1e4
     hessian = rotation @ np.diag(scales**2) @ rotation.T
@@ -52,6 +53,11 @@ def test_rotated_ellipsoid_converges_and_learns_the_inverse_hessian() -> None:
         # Full float32 matmul: at the GPU's default (TF32) precision f itself is off by ~1e-8.
         return jnp.sum((jnp.matmul(x - 0.3, rot, precision=jax.lax.Precision.HIGHEST) * sc) ** 2, axis=-1)
 
+    return ellipsoid, hessian
+
+
+def test_rotated_ellipsoid_converges_and_learns_the_inverse_hessian() -> None:
+    ellipsoid, hessian = rotated_ellipsoid()
     states = minimise(ellipsoid, 900, 2)
     assert np.all(np.asarray(ellipsoid(states.mean)) < 1e-8)  # measured ~2e-11
     for cov in np.asarray(states.cov, np.float64):
