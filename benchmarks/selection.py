@@ -37,7 +37,7 @@ from rfqd_jax.config import ArenaConfig, RepertoireConfig, SelectionConfig  # no
 from rfqd_jax.selection.policy import CandidateView, SelectionParams, select  # noqa: E402
 
 
-def _archive(key: jax.Array, filled: float) -> qd.Repertoire:
+def random_archive(key: jax.Array, filled: float) -> qd.Repertoire:
     """A 50 x 50 grid with about ``filled`` of its cells holding random elites."""
     rep = qd.repertoire_from_config(RepertoireConfig(), 36)
     n = int(filled * rep.fitnesses.shape[0])
@@ -67,7 +67,7 @@ def _buffer(key: jax.Array, capacity: int) -> CandidateBuffer:
 def time_selection(capacity: int, steps: int, filled: float, constraint: str, k: int, split: bool) -> dict:
     """Median and 90th-percentile milliseconds of one selection step at buffer capacity C."""
     key = jax.random.PRNGKey(0)
-    real = _archive(key, filled)
+    real = random_archive(key, filled)
     arena_cfg = ArenaConfig()
     arena = build_arena(arena_cfg, 0)
     params = SelectionParams.from_config(

@@ -69,24 +69,22 @@ def _run_batch(config_path: str, overrides: list[str], variant_dir: str, seeds: 
     return variant_dir
 
 
-def _batch_seeds(variant_dir: Path, seeds: list[int], batched: bool, budget: int) -> list[int]:
+def _batch_seeds(variant_dir: Path, seeds: list[int], batched: bool, done: set[int]) -> list[int]:
     """The seeds of ``variant_dir`` to run as one batch; the other unfinished ones run one by one.
 
     A batch started earlier is continued with its own seeds (whatever ``batched`` says); with
-    ``batched`` a new batch takes the unfinished seeds that have no single-seed run started.
+    ``batched`` a new batch takes the unfinished seeds (not in ``done``) that have no single-seed
+    run started.
     """
     from rfqd_jax.checkpoint import has_checkpoint
     from rfqd_jax.run_log import read_seeds, seed_dir
 
-    def done(seed: int) -> bool:
-        return finished(seed_dir(variant_dir, seed), budget)
-
     earlier = read_seeds(variant_dir)
     if earlier is not None:
-        return earlier if not all(done(s) for s in earlier) else []
+        return earlier if not all(s in done for s in earlier) else []
     if not batched:
         return []
-    return [s for s in seeds if not done(s) and not has_checkpoint(seed_dir(variant_dir, s))]
+    return [s for s in seeds if s not in done and not has_checkpoint(seed_dir(variant_dir, s))]
 
 
 def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namespace) -> dict[str, list[Path]]:
@@ -104,11 +102,12 @@ def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namesp
         variant_dir = args.runs / f"{config.stem}{args.tag}" / name
         overrides = list(args.overrides) + extra + [f"loop.budget={args.budget}"]
         dirs[name] = [seed_dir(variant_dir, s) for s in seeds]
-        batch = _batch_seeds(variant_dir, seeds, args.batched, args.budget)
+        done = {s for s in seeds if finished(seed_dir(variant_dir, s), args.budget)}
+        batch = _batch_seeds(variant_dir, seeds, args.batched, done)
         if batch:
             jobs[(name, tuple(batch))] = (_run_batch, str(config), overrides, str(variant_dir), batch)
         # finished runs are reused, so an interrupted sweep can be continued
-        alone = [s for s in seeds if s not in batch and not finished(seed_dir(variant_dir, s), args.budget)]
+        alone = [s for s in seeds if s not in batch and s not in done]
         if args.batched and alone:
             why = "not in the batch begun earlier" if read_seeds(variant_dir) is not None else "single-seed runs begun earlier"
             print(f"{name}: seeds {alone} are {why} in {variant_dir}; running them one by one")
@@ -120,8 +119,8 @@ def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namesp
     ctx = multiprocessing.get_context("spawn")
     failed: list[str] = []
     with futures.ProcessPoolExecutor(max_workers=args.jobs, mp_context=ctx) as pool:
-        done = {key: pool.submit(*job) for key, job in jobs.items()}
-        for (name, job_seeds), fut in done.items():
+        submitted = {key: pool.submit(*job) for key, job in jobs.items()}
+        for (name, job_seeds), fut in submitted.items():
             which = f"{name} seed{'s' if len(job_seeds) > 1 else ''} {', '.join(map(str, job_seeds))}"
             try:
                 fut.result()
@@ -131,7 +130,7 @@ def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namesp
             print(f"finished {which}")
     if failed:
         print("\n".join(failed), file=sys.stderr)
-        print("(a run directory holds a run of another config: pick another --runs or --tag)", file=sys.stderr)
+        print("(those run directories are kept as they are: pick another --runs or --tag to run them anew)", file=sys.stderr)
         raise SystemExit(2)
     return dirs
 

@@ -395,9 +395,21 @@ def sample_parents(repertoire: Repertoire, key: PRNGKey, num: int) -> Array:
     return parents_or_nan(repertoire, sample_cells(repertoire, key, (num,)))
 
 
+def _squared_distances(queries: Array, descriptors: Array, filled: Array) -> Array:
+    """(Q, N) squared distances of queries (Q, D) to descriptors (..., N, D); ``+inf`` where not ``filled`` (..., N)."""
+    diff = queries[:, None, :] - descriptors
+    return jnp.where(filled, jnp.sum(diff * diff, axis=-1), jnp.inf)
+
+
 @functools.partial(jax.jit, static_argnames="k")
 def novelty(repertoire: Repertoire, queries: Array, k: int) -> Array:
     """Mean Euclidean distance of each query to its k nearest filled descriptors.
+
+    Exact, without a top-k over all N cells: the cells are cut into blocks of b ~ sqrt(N / k);
+    the k blocks with the smallest per-block minimum hold k nearest cells (every cell nearer
+    than the k-th smallest block minimum lies in one of them, and those k minima are k
+    cells at most that far), so the top-k runs over those k * b cells. With N = 2,500 and
+    k = 10 that is 250 block minima and 160 cells per query instead of 2,500.
 
     Args:
         repertoire: the archive.
@@ -407,12 +419,22 @@ def novelty(repertoire: Repertoire, queries: Array, k: int) -> Array:
     Returns:
         (Q,) novelty; ``+inf`` for every query when the repertoire is empty.
     """
-    k = min(k, repertoire.num_cells)
+    num_cells = repertoire.num_cells
+    k = min(k, num_cells)
     filled = is_filled(repertoire)
-    diff = queries[:, None, :] - repertoire.descriptors[None, :, :]
-    distances = jnp.sqrt(jnp.sum(diff * diff, axis=-1))
-    distances = jnp.where(filled[None, :], distances, jnp.inf)
-    nearest = -jax.lax.top_k(-distances, k)[0]
+    size = max(1, round(math.sqrt(num_cells / k)))
+    blocks = -(-num_cells // size)
+    if k * size < num_cells:
+        pad = blocks * size - num_cells
+        descriptors = jnp.pad(repertoire.descriptors, ((0, pad), (0, 0)))
+        padded = jnp.pad(filled, (0, pad))
+        block_min = jnp.min(_squared_distances(queries, descriptors, padded).reshape(-1, blocks, size), axis=-1)
+        nearest_blocks = jax.lax.top_k(-block_min, k)[1]
+        cells = (nearest_blocks[:, :, None] * size + jnp.arange(size)).reshape(queries.shape[0], k * size)
+        squared = _squared_distances(queries, descriptors[cells], padded[cells])
+    else:
+        squared = _squared_distances(queries, repertoire.descriptors, filled)
+    nearest = jnp.sqrt(-jax.lax.top_k(-squared, k)[0])
     used = jnp.minimum(jnp.sum(filled, dtype=jnp.int32), k)
     total = jnp.sum(jnp.where(jnp.isfinite(nearest), nearest, 0.0), axis=-1)
     return jnp.where(used > 0, total / jnp.maximum(used, 1), jnp.inf)

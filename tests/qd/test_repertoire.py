@@ -235,6 +235,23 @@ def test_novelty_matches_brute_force(num_entries: int, k: int) -> None:
     np.testing.assert_allclose(got, _brute_novelty(stored, queries, k), rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.parametrize("k", [1, 10, 50])
+def test_novelty_is_exact_on_a_full_grid_of_ties(k: int) -> None:
+    """Descriptors at the 2,500 cell centres, queries at centres and corners: most distances tie.
+
+    The block shortcut of ``novelty`` must give the brute-force mean wherever the k-th nearest
+    distance is shared by many cells, including cells in padded and in skipped blocks.
+    """
+    rep = grid_repertoire((50, 50), 1, -1.5, 1.5)
+    cells = np.random.default_rng(k).permutation(2_500)[:2_400]
+    rep, _ = add(rep, jnp.zeros((2_400, 1)), rep.centroids[cells], jnp.zeros(2_400))
+    stored = np.asarray(rep.descriptors)[np.asarray(is_filled(rep))]
+    centres = np.asarray(rep.centroids)[::37]
+    queries = np.concatenate([centres, centres + 0.03, [[1.5, 1.5], [-1.5, 1.5], [0.0, 0.0], [9.0, -9.0]]]).astype(np.float32)
+    got = np.asarray(novelty(rep, jnp.asarray(queries), k))
+    np.testing.assert_allclose(got, _brute_novelty(stored, queries, k), rtol=1e-5, atol=1e-6)
+
+
 def test_cvt_centroids_are_deterministic_and_lookup_is_nearest() -> None:
     a = cvt_repertoire(64, 2_000, 4, seed=3)
     b = cvt_repertoire(64, 2_000, 4, seed=3)
