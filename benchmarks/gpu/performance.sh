@@ -1,18 +1,24 @@
 # The Performance issue's GPU measurements; results under $OUT. Name the parts to run, one call each
 # at most 10 minutes: `bash performance.sh selection` (~1 min), `... pipeline` (~6 min),
-# `... replications` (~9 min: MJX compilation on the GPU took over 70 s per case on an H100).
-parts=${*:?name the parts to run: selection, pipeline, replications}
+# `... replications` (~9 min: MJX compilation on the GPU took over 70 s per case on an H100),
+# `... novelty` (~1 min: the block top-k against all cells), `... model_step` (~5 min: accuracy of
+# the [500, 500] model imagined at TF32 and full float32).
+parts=${*:?name the parts to run: selection, novelty, pipeline, replications, model_step}
 source benchmarks/gpu/prelude.sh
 for part in $parts; do
   date
   case $part in
     selection)
       timeout 45 python3 benchmarks/selection.py --split --steps 100 --out $OUT/selection_gpu.json 2>&1 | tail -14 | tee $OUT/selection.txt ;;
+    novelty)
+      timeout 90 python3 benchmarks/novelty.py --out $OUT/novelty_gpu.json 2>&1 | tail -12 | tee $OUT/novelty.txt ;;
+    model_step)
+      timeout 420 python3 benchmarks/model_step.py --hidden 500 500 --steps 2 5 10 --precisions default highest --out $OUT/model_step_gpu.json 2>&1 | grep -v -i "warning" | tail -12 | tee $OUT/model_step.txt ;;
     pipeline)
       timeout 330 python3 benchmarks/pipeline.py --config experiments/configs/table1.yaml --budget 10000 --progress-every 500 --out $OUT/pipeline_gpu.json 2>&1 | grep -v -i "warning\|warp" | tee $OUT/pipeline.txt | tail -40 ;;
     replications)
       timeout 540 python3 benchmarks/replications.py --seeds 1 10 --no-sequential --evaluations 10 --timeout 250 --out $OUT/replications_gpu.json 2>&1 | grep -v -i "warning\|warp" | tail -8 | tee $OUT/replications.txt ;;
-    *) echo "unknown part $part (selection, pipeline, replications)"; exit 2 ;;
+    *) echo "unknown part $part (selection, novelty, pipeline, replications, model_step)"; exit 2 ;;
   esac
 done
 date
