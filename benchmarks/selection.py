@@ -6,7 +6,8 @@ RF-QD once the buffer holds candidates: one call of
 against the real archive (k nearest filled cells), ``select`` (pose composition, epsilon and
 its gradient, constraint, prioritisation, argmax) and ``take``) and the host read of the
 fallback flag. ``--split`` also times the three parts as separate dispatches, as the loop
-did before they were fused. The archive is a 50 x 50 grid with
+did before they were fused; ``--floor`` times a jitted call that takes the same arguments and
+returns one flag read on the host (dispatch and round trip, no work). The archive is a 50 x 50 grid with
 ``--filled`` of its cells holding random elites; candidates are random predictions around
 the robot. Median of the timed steps, after a warm-up that compiles everything.
 
@@ -32,7 +33,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from rfqd_jax import qd  # noqa: E402
 from rfqd_jax.algorithms.candidates import CandidateBuffer, choose, take  # noqa: E402
-from rfqd_jax.arenas import build_arena  # noqa: E402
+from rfqd_jax.arenas import Arena, build_arena  # noqa: E402
 from rfqd_jax.config import ArenaConfig, RepertoireConfig, SelectionConfig  # noqa: E402
 from rfqd_jax.selection.policy import CandidateView, SelectionParams, select  # noqa: E402
 
@@ -64,7 +65,13 @@ def _buffer(key: jax.Array, capacity: int) -> CandidateBuffer:
     )
 
 
-def time_selection(capacity: int, steps: int, filled: float, constraint: str, k: int, split: bool) -> dict:
+@jax.jit
+def _round_trip(pose: jax.Array, buf: CandidateBuffer, real: qd.Repertoire, arena: Arena, params: SelectionParams) -> jax.Array:
+    """The flag () of slot 0: a dispatch with selection's arguments and nothing else to do."""
+    return buf.mask[0]
+
+
+def time_selection(capacity: int, steps: int, filled: float, constraint: str, k: int, dispatch: str) -> dict:
     """Median and 90th-percentile milliseconds of one selection step at buffer capacity C."""
     key = jax.random.PRNGKey(0)
     real = random_archive(key, filled)
@@ -80,7 +87,10 @@ def time_selection(capacity: int, steps: int, filled: float, constraint: str, k:
         if not bool(jnp.any(buf.mask)):
             buf = _buffer(jax.random.fold_in(key, i), capacity)
         t0 = time.perf_counter()
-        if split:
+        if dispatch == "floor":
+            bool(_round_trip(pose, buf, real, arena, params))
+            genotype = buf.params
+        elif dispatch == "split":
             view = CandidateView(
                 local_end_pose=buf.local_end_pose,
                 disagreement=buf.disagreement,
@@ -100,7 +110,7 @@ def time_selection(capacity: int, steps: int, filled: float, constraint: str, k:
     return {
         "capacity": capacity,
         "constraint": constraint,
-        "dispatch": "split" if split else "fused",
+        "dispatch": dispatch,
         "filled_cells": int(qd.num_filled(real)),
         "median_ms": 1e3 * statistics.median(times),
         "p90_ms": 1e3 * times[int(0.9 * (len(times) - 1))],
@@ -116,11 +126,12 @@ def main() -> None:
     parser.add_argument("--filled", type=float, default=0.5, help="fraction of archive cells filled")
     parser.add_argument("--novelty-k", type=int, default=RepertoireConfig().novelty_k)
     parser.add_argument("--split", action="store_true", help="also time novelty, select and take as 3 dispatches")
+    parser.add_argument("--floor", action="store_true", help="also time a do-nothing dispatch with the same arguments")
     parser.add_argument("--out", default=None, help="JSON output path")
     args = parser.parse_args()
     rows = [
-        time_selection(c, args.steps, args.filled, con, args.novelty_k, split)
-        for split in ([False, True] if args.split else [False])
+        time_selection(c, args.steps, args.filled, con, args.novelty_k, dispatch)
+        for dispatch in ["fused"] + ["split"] * args.split + ["floor"] * args.floor
         for con in args.constraints
         for c in args.capacities
     ]
