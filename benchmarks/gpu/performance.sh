@@ -9,7 +9,7 @@ for part in $parts; do
   date
   case $part in
     selection)
-      timeout 75 python3 benchmarks/selection.py --split --floor --steps 100 --out $OUT/selection_gpu.json 2>&1 | tail -14 | tee $OUT/selection.txt ;;
+      timeout 75 python3 benchmarks/selection.py --split --floor --steps 100 --out $OUT/selection_gpu.json 2>&1 | tail -24 | tee $OUT/selection.txt ;;
     novelty)
       timeout 90 python3 benchmarks/novelty.py --out $OUT/novelty_gpu.json 2>&1 | tail -12 | tee $OUT/novelty.txt ;;
     model_step)
