@@ -27,7 +27,8 @@ along the clipped coordinates: those coordinates random-walk while the others ar
 If the mean leaves the box far enough, the samples clip to (nearly) one point, soon nothing is
 added, and the emitter restarts inside the box.
 
-Arithmetic is float32 (jax's default), so the degeneracy limits are float32-sized: a
+Arithmetic is float32 (jax's default; matmuls at full float32 on a GPU too, see
+:func:`_matmul`), so the degeneracy limits are float32-sized: a
 covariance condition number above ``1e7`` (about 1 / float32 epsilon: smaller eigenvalues are
 rounding noise of the eigendecomposition), a spread ``sigma * max axis`` below ``1e-8``
 (below the spacing of float32 numbers in [0.5, 1]), or any non-finite entry.
@@ -51,6 +52,17 @@ from rfqd_jax.types import Array, PRNGKey
 
 MAX_CONDITION = 1e7
 MIN_SPREAD = 1e-8
+
+
+def _matmul(a: Array, b: Array) -> Array:
+    """``a @ b`` at full float32 on every backend.
+
+    A GPU's default matmul precision (TF32, ~1e-3 relative) mixes the long axes of an
+    ill-conditioned C into its short ones when sampling and updating, so the search stalls
+    above the optimum (f ~ 3e-8 instead of ~1e-11 on the rotated-ellipsoid test, measured on
+    an H100). The matrices here are n x n with n = 36: full precision costs nothing.
+    """
+    return jnp.matmul(a, b, precision=jax.lax.Precision.HIGHEST)
 
 
 @dataclass(frozen=True)
@@ -204,7 +216,7 @@ def init(key: PRNGKey, repertoire: Repertoire, hp: CMAHyperparameters, restarts:
 def ask(state: CMAState, key: PRNGKey) -> Array:
     """lambda samples (lambda, n) of N(mean, sigma^2 C), NOT clipped (see :func:`to_genotypes`)."""
     z = jax.random.normal(key, (state.hp.population, state.hp.dim), jnp.float32)
-    return state.mean + state.sigma * (z * state.axes) @ state.eigvecs.T
+    return state.mean + state.sigma * _matmul(z * state.axes, state.eigvecs.T)
 
 
 def to_genotypes(samples: Array) -> Array:
@@ -214,7 +226,7 @@ def to_genotypes(samples: Array) -> Array:
 
 def direction_objective(state: CMAState, descriptors: Array) -> Array:
     """Random-direction objective (B,): (descriptor - anchor) . direction, for descriptors (B, d)."""
-    return (descriptors - state.anchor) @ state.direction
+    return _matmul(descriptors - state.anchor, state.direction)
 
 
 def rank(objective: Array, add_status: Array) -> Array:
@@ -256,10 +268,10 @@ def update(state: CMAState, samples: Array, order: Array) -> CMAState:
     hp = state.hp
     weights = jnp.asarray(hp.weights, jnp.float32)
     y = (samples[order[: hp.mu]] - state.mean) / state.sigma  # (mu, n), draws of N(0, C)
-    y_w = weights @ y
+    y_w = _matmul(weights, y)
     mean = state.mean + state.sigma * y_w
 
-    whitened = state.eigvecs @ ((state.eigvecs.T @ y_w) / state.axes)  # C^{-1/2} y_w
+    whitened = _matmul(state.eigvecs, _matmul(state.eigvecs.T, y_w) / state.axes)  # C^{-1/2} y_w
     p_sigma = (1 - hp.c_sigma) * state.p_sigma + math.sqrt(hp.c_sigma * (2 - hp.c_sigma) * hp.mu_eff) * whitened
     p_sigma_norm = jnp.linalg.norm(p_sigma)
     sigma = state.sigma * jnp.exp(hp.c_sigma / hp.d_sigma * (p_sigma_norm / hp.chi_n - 1))
@@ -271,7 +283,7 @@ def update(state: CMAState, samples: Array, order: Array) -> CMAState:
 
     stall = (1 - h_sigma) * hp.c_c * (2 - hp.c_c)
     rank_one = jnp.outer(p_c, p_c)
-    rank_mu = (y * weights[:, None]).T @ y
+    rank_mu = _matmul((y * weights[:, None]).T, y)
     cov = (1 + hp.c_1 * stall - hp.c_1 - hp.c_mu) * state.cov + hp.c_1 * rank_one + hp.c_mu * rank_mu
     cov = 0.5 * (cov + cov.T)
     eigvecs, axes = _eigen(cov)
