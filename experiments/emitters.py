@@ -27,6 +27,17 @@ EMITTERS = ("iso_line_dd", "cma_max_disagreement", "cma_min_disagreement", "cma_
 PRIORITIES = {"novelty": (0.0, 1.0), "high_disagreement": (1.0, 0.0), "low_disagreement": (-1.0, 0.0)}  # (disagreement, novelty)
 
 
+def _moving_mean(values: np.ndarray, valid: np.ndarray, window: int) -> np.ndarray:
+    """Mean (T,) of the ``valid`` entries of ``values`` (T,) in a centred window; NaN where there are none.
+
+    Sums and counts are smoothed alike, so the zero padding at both ends does not pull the mean down.
+    """
+    kernel = np.ones(window)
+    total = np.convolve(np.where(valid, values, 0.0), kernel, mode="same")
+    count = np.convolve(valid.astype(float), kernel, mode="same")
+    return np.where(count > 0, total / np.maximum(count, 1.0), np.nan)
+
+
 def main() -> None:
     args = arguments(__doc__.split("\n\n")[0], default_budget=10_000)
     variants = {
@@ -54,7 +65,7 @@ def main() -> None:
                 lines.append(f"| {emitter} | {priority} | {mean_std(size[:, -1])} | {mean_std(rec)} | {mean_std(mean_dis)} |")
                 colour = f"C{i}"
                 window = max(1, len(ev) // 50)
-                smooth = np.array([np.convolve(np.where(r > 0, r, np.nan), np.ones(window) / window, mode="same") for r in dis])
+                smooth = np.array([_moving_mean(r, r > 0, window) for r in dis])
                 q1, med, q3 = np.nanpercentile(smooth, [25, 50, 75], axis=0)
                 axes[0, j].plot(ev, med, color=colour, label=emitter)
                 axes[0, j].fill_between(ev, q1, q3, color=colour, alpha=0.2)
