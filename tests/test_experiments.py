@@ -90,6 +90,18 @@ def test_a_stopped_run_is_not_taken_for_a_finished_one(tmp_path, monkeypatch):
     assert not finished(run_dir, 3) and finished(run_dir, 2)
 
 
+def test_the_disagreement_curve_averages_only_steps_that_carry_one(monkeypatch):
+    """Zeros (steps without a candidate) and the convolution's padding do not pull the mean down."""
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    import numpy as np
+    from emitters import _moving_mean
+
+    values = np.array([0.0, 2.0, 2.0, 0.0, 4.0, 4.0, 4.0])
+    got = _moving_mean(values, values > 0, 3)
+    np.testing.assert_allclose(got, [2.0, 2.0, 2.0, 3.0, 4.0, 4.0, 4.0])
+    assert np.isnan(_moving_mean(np.zeros(4), np.zeros(4, bool), 3)).all()
+
+
 @pytest.mark.slow
 def test_a_larger_budget_extends_the_finished_runs_and_another_config_is_refused(per_seed_sweep):
     """Runs of budget 10 go on to 12 (resumed, not begun again); other settings are one line each, exit 2."""
