@@ -1,5 +1,5 @@
 # The Performance issue's GPU measurements; results under $OUT. Name the parts to run, one call each
-# at most 10 minutes: `bash performance.sh selection` (~1 min), `... pipeline` (~6 min),
+# at most 10 minutes: `bash performance.sh selection` (~1 min), `... pipeline` (~7 min),
 # `... replications` (~9 min: MJX compilation on the GPU took over 70 s per case on an H100),
 # `... novelty` (~1 min: the block top-k against all cells), `... model_step` (~5 min: accuracy of
 # the [500, 500] model imagined at TF32 and full float32).
@@ -15,7 +15,7 @@ for part in $parts; do
     model_step)
       timeout 420 python3 benchmarks/model_step.py --hidden 500 500 --steps 2 5 10 --precisions default highest --out $OUT/model_step_gpu.json 2>&1 | grep -v -i "warning" | tail -12 | tee $OUT/model_step.txt ;;
     pipeline)
-      timeout 330 python3 benchmarks/pipeline.py --config experiments/configs/table1.yaml --budget 10000 --progress-every 500 --out $OUT/pipeline_gpu.json 2>&1 | grep -v -i "warning\|warp" | tee $OUT/pipeline.txt | tail -40 ;;
+      timeout 480 python3 benchmarks/pipeline.py --config experiments/configs/table1.yaml --budget 10000 --progress-every 500 --out $OUT/pipeline_gpu.json 2>&1 | grep -v -i "warning\|warp" | tee $OUT/pipeline.txt | tail -40 ;;
     replications)
       timeout 540 python3 benchmarks/replications.py --seeds 1 10 --no-sequential --evaluations 10 --timeout 250 --out $OUT/replications_gpu.json 2>&1 | grep -v -i "warning\|warp" | tail -8 | tee $OUT/replications.txt ;;
     *) echo "unknown part $part (selection, novelty, pipeline, replications, model_step)"; exit 2 ;;

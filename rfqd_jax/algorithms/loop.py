@@ -130,6 +130,16 @@ _signed_distance = jax.jit(arenas.signed_distance)
 
 
 @jax.jit
+def _recovery_genotype(pose: Array, real: Repertoire, arena: arenas.Arena) -> Array:
+    """Genotype (36,) of the real-archive entry that :func:`recover` picks from ``pose`` (3,).
+
+    One dispatch: the first recovery of a run, often thousands of evaluations in, compiles
+    one function instead of seven op-by-op pieces.
+    """
+    return real.genotypes[recover(pose, real.extras["local_end_pose"], is_filled(real), arena).index]
+
+
+@jax.jit
 def _add_to_archive(real: Repertoire, params: Array, result: BehaviourResult, disagreement: Array) -> tuple[Repertoire, Array]:
     extras = {"disagreement": disagreement[None], "local_end_pose": result.local_end_pose[None]}
     real, status = add(real, params[None], result.descriptor[None], result.fitness[None], extras, result.valid[None])
@@ -190,9 +200,8 @@ class Runner:
 
     def _recovery(self, pose: Array) -> tuple[Array, Array, str, bool]:
         """Greedy recovery over the real archive: the entry projected to end safest."""
-        rec = recover(pose, self.arrays.real.extras["local_end_pose"], is_filled(self.arrays.real), self.arena)
         self.counters.recovery_steps += 1
-        return self.arrays.real.genotypes[rec.index], jnp.zeros(()), "recovery", False
+        return _recovery_genotype(pose, self.arrays.real, self.arena), jnp.zeros(()), "recovery", False
 
     def _choose(self, pose: Array, keys: tuple[PRNGKey, ...]) -> tuple[Array, Array, str, bool]:
         """Genotype (36,), its predicted disagreement, the mode, and whether it may be archived."""

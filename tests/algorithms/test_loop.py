@@ -7,6 +7,7 @@ from rfqd_jax.algorithms.loop import Runner
 from rfqd_jax.algorithms.resets import ResetRule, needs_reset, reset_rule
 from rfqd_jax.config import load_config
 from tests.helpers import trace_count
+from tests.qd import count_compiles
 
 SMALL = [
     "model.hidden_sizes=[32, 32]",
@@ -59,6 +60,21 @@ def test_no_recompilation_inside_the_loop():
     assert runner.counters.retrains > retrains  # the window holds retraining ...
     assert runner.counters.refills > refills  # ... and refilling by imagination
     assert trace_count() == before
+
+
+def test_the_first_recovery_compiles_one_function():
+    """Recovery is often first needed thousands of evaluations in: one compilation then, none after."""
+    runner = _runner("rf_qd", "loop.budget=10", "loop.random_init=6")
+    for _ in range(6):
+        runner.step()
+    pose = runner.world.pose
+    with count_compiles() as compiles:
+        first, _, mode, archivable = runner._recovery(pose)
+        assert compiles() <= 1
+        second = runner._recovery(pose)[0]
+        assert compiles() <= 1
+    assert mode == "recovery" and not archivable and runner.counters.recovery_steps == 2
+    np.testing.assert_array_equal(np.asarray(first), np.asarray(second))
 
 
 @pytest.mark.slow
