@@ -7,9 +7,9 @@ against the real archive (k nearest filled cells), ``select`` (pose composition,
 its gradient, constraint, prioritisation, argmax) and ``take``) and the host read of the
 fallback flag. ``--split`` also times the three parts as separate dispatches, as the loop
 did before they were fused; ``--floor`` times a jitted call that takes the same arguments and
-returns one flag read on the host (dispatch and round trip, no work). The archive is a 50 x 50 grid with
-``--filled`` of its cells holding random elites; candidates are random predictions around
-the robot. Median of the timed steps, after a warm-up that compiles everything.
+returns one flag read on the host (dispatch and round trip, no work). The archive is a
+50 x 50 grid with ``--filled`` of its cells holding random elites; candidates are random
+predictions around the robot. Median of the timed steps, after a warm-up that compiles everything.
 
     python benchmarks/selection.py --out benchmarks/results/selection_cpu.json
 """

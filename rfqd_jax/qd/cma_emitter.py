@@ -60,7 +60,7 @@ def _matmul(a: Array, b: Array) -> Array:
     A GPU's default matmul precision (TF32, ~1e-3 relative) mixes the long axes of an
     ill-conditioned C into its short ones when sampling and updating, so the search stalls
     above the optimum (f ~ 3e-8 instead of ~1e-11 on the rotated-ellipsoid test, measured on
-    an H100). The matrices here are n x n with n = 36: full precision costs nothing.
+    an H100). The operands here are at most lambda x n with n = 36: full precision costs nothing.
     """
     return jnp.matmul(a, b, precision=jax.lax.Precision.HIGHEST)
 
