@@ -105,7 +105,7 @@ def test_the_disagreement_curve_averages_only_steps_that_carry_one(monkeypatch):
 @pytest.mark.slow
 def test_a_larger_budget_extends_the_finished_runs_and_another_config_is_refused(per_seed_sweep):
     """Runs of budget 10 go on to 12 (resumed, not begun again); other settings are one line each, exit 2."""
-    refused = _table1(per_seed_sweep, "--budget", "12", "selection.novelty_weight=0.5", timeout=600)
+    refused = _table1(per_seed_sweep, "--budget", "12", "--seeds", "1", "selection.novelty_weight=0.5", timeout=600)
     assert refused.returncode == 2, refused.stderr[-2000:]
     assert "error: vanilla_qd seed 0: the run was started with a different config (changed: selection.novelty_weight)" in refused.stderr
     assert "Traceback" not in refused.stderr

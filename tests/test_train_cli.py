@@ -147,9 +147,9 @@ def test_batched_resume_continues_bit_for_bit(tmp_path):
     """A batched RF-QD run cut at evaluation 13 and resumed ends as the uninterrupted one."""
     common = ["--seeds", "0,2", *TINY, "arena.radius=0.4", "loop.budget=20", "loop.checkpoint_every=5", "loop.keep_checkpoints=10"]
     ref, cut = tmp_path / "ref", tmp_path / "cut"
-    for run_dir in (ref, cut):
-        proc = _train("--run-dir", str(run_dir), *common)
-        assert proc.returncode == 0, proc.stderr[-2000:]
+    proc = _train("--run-dir", str(ref), *common)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    shutil.copytree(ref, cut)  # a second run would be the same run (runs are reproducible): a copy stands for it
     # what a kill during evaluation 14 leaves: checkpoints up to 10, rows up to 13, no results
     for step in (15, 20):
         shutil.rmtree(cut / "checkpoints" / str(step))

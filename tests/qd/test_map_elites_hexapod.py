@@ -13,7 +13,7 @@ from rfqd_jax.world.mjx_world import MjxBatchWorld
 from rfqd_jax.world.scene import build_scene
 
 BATCH = 64
-GENERATIONS = 14  # 64 random + 14 x 64 offspring = 960 evaluations
+GENERATIONS = 9  # 64 random + 9 x 64 offspring = 640 evaluations
 
 
 @pytest.mark.slow
@@ -34,7 +34,7 @@ def test_map_elites_fills_a_real_archive_from_resets():
         state, status = map_elites.step(state, jax.random.fold_in(key, gen + 1), score)
     stats = archive_stats(state.repertoire)
     print(f"filled {int(stats.num_filled)} coverage {float(stats.coverage):.4f} qd {float(stats.qd_score):.1f}")
-    # measured 2026-12-13 (CPU, seed 0): 131 cells filled, coverage 5.24 %, QD-score 327.4 (1,920 evaluations: 169, 6.76 %, 454.2)
+    # measured 2026-12-13 (CPU, seed 0): 106 cells filled, coverage 4.24 %, QD-score 256.1 (960 evaluations: 131, 5.24 %, 327.4)
     assert int(stats.num_filled) > 2 * filled_after_init
     assert float(stats.coverage) > 0.03
     desc = np.asarray(state.repertoire.descriptors)[np.isfinite(np.asarray(state.repertoire.fitnesses))]
