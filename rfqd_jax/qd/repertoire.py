@@ -409,7 +409,7 @@ def novelty(repertoire: Repertoire, queries: Array, k: int) -> Array:
     the k blocks with the smallest per-block minimum hold k nearest cells (every cell nearer
     than the k-th smallest block minimum lies in one of them, and those k minima are k
     cells at most that far), so the top-k runs over those k * b cells. With N = 2,500 and
-    k = 10 that is 250 block minima and 160 cells per query instead of 2,500.
+    k = 10: blocks of 16 cells, a top-k over 157 block minima, then over 160 cells per query.
 
     Args:
         repertoire: the archive.
