@@ -134,7 +134,7 @@ def _recovery_genotype(pose: Array, real: Repertoire, arena: arenas.Arena) -> Ar
     """Genotype (36,) of the real-archive entry that :func:`recover` picks from ``pose`` (3,).
 
     One dispatch: the first recovery of a run, often thousands of evaluations in, compiles
-    one function instead of seven op-by-op pieces.
+    one function instead of seven op-by-op pieces. The batched runner vmaps the same function.
     """
     return real.genotypes[recover(pose, real.extras["local_end_pose"], is_filled(real), arena).index]
 

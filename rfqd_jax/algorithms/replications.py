@@ -57,6 +57,7 @@ from rfqd_jax.algorithms.loop import (
     _add_to_archive,
     _archive_summary,
     _record_start_state,
+    _recovery_genotype,
     _uniform_slot,
     init_arrays,
 )
@@ -67,10 +68,9 @@ from rfqd_jax.model.replay_buffer import add_trajectory
 from rfqd_jax.model.seed_training import train_seeds
 from rfqd_jax.model.training import TrainReport
 from rfqd_jax.qd.map_elites import ask
-from rfqd_jax.qd.repertoire import AddStatus, is_filled
+from rfqd_jax.qd.repertoire import AddStatus
 from rfqd_jax.seed_axis import stack_trees, tree_where, where_seeds
 from rfqd_jax.selection.policy import SelectionParams
-from rfqd_jax.selection.recovery import recover
 from rfqd_jax.sharding import check_divisible, initialize_distributed, mesh_from_config, process_seeds, shard_leading
 from rfqd_jax.types import Array, PRNGKey
 from rfqd_jax.world.base import BehaviourResult
@@ -169,7 +169,7 @@ def _candidate_choice(
         real, cand = a.real, a.candidates
         has_candidates = jnp.any(cand.mask)
         offspring = ask(key, real, variation)[0]
-        recovery = real.genotypes[recover(pose, real.extras["local_end_pose"], is_filled(real), ar).index]
+        recovery = _recovery_genotype(pose, real, ar)
         if algorithm == "rf_qd":
             chosen, remaining, params, disagreement = select_and_take(pose, cand, real, ar, selection, novelty_k)
             fallback = chosen.fallback & has_candidates & ~rec
