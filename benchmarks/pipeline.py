@@ -29,12 +29,14 @@ from rfqd_jax.algorithms.loop import Runner  # noqa: E402
 from rfqd_jax.config import load_config  # noqa: E402
 
 
-_COMPILES = {"count": 0}
+_COMPILES: dict = {"count": 0, "evaluation": 0, "names": []}
+"""XLA compilations so far, the evaluation being run, and (evaluation, function) of each one."""
 
 
 def _count_compiles(event: str, duration: float, **kwargs) -> None:
     if event == "/jax/core/compile/backend_compile_duration":
         _COMPILES["count"] += 1
+        _COMPILES["names"].append((_COMPILES["evaluation"], kwargs.get("fun_name", "?")))
 
 
 def _timed(totals: dict[str, float], name: str, fn):
@@ -71,6 +73,7 @@ def main() -> None:
         if runner.counters.evaluations == warm_from:
             snapshot = (time.perf_counter(), dict(totals))
             compiles_before_warm = _COMPILES["count"]
+        _COMPILES["evaluation"] = runner.counters.evaluations
         runner.step()
         if runner.counters.evaluations % args.progress_every == 0:
             parts = " ".join(f"{k} {v:.1f}" for k, v in sorted(totals.items()))
@@ -92,8 +95,12 @@ def main() -> None:
     report["counters"] = runner.counters.as_dict()
     report["compilations"] = _COMPILES["count"]
     if snapshot is not None:
-        report["compilations_in_warm_window"] = _COMPILES["count"] - compiles_before_warm
-        print(f"XLA compilations: {_COMPILES['count']} in all, {report['compilations_in_warm_window']} in the warm window")
+        late = _COMPILES["names"][compiles_before_warm:]
+        report["compilations_in_warm_window"] = len(late)
+        report["warm_window_compilations"] = [{"evaluation": e, "function": name} for e, name in late]
+        print(f"XLA compilations: {_COMPILES['count']} in all, {len(late)} in the warm window")
+        for e, name in late:
+            print(f"  at evaluation {e}: {name}")
     if args.out:
         meta = {"date": datetime.date.today().isoformat(), "machine": platform.platform(), "device": str(jax.devices()[0]),
                 "jax": jax.__version__, "overrides": args.overrides, "config": args.config}
