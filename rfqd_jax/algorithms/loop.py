@@ -23,6 +23,8 @@ what the uninterrupted run would have.
 
 from __future__ import annotations
 
+import dataclasses
+from functools import partial
 from typing import Any
 
 import flax.struct
@@ -91,6 +93,30 @@ class LoopArrays:
         return self.start_state_sum / jnp.maximum(self.start_state_count, 1)
 
 
+@flax.struct.dataclass
+class Ledger:
+    """The fields of :class:`LoopArrays` that an executed behaviour changes (meanings as there).
+
+    The jitted bookkeeping takes and returns these alone: every leaf of a jitted call's arguments
+    and outputs costs dispatch time, and the key, candidates and model state would add ~40 leaves.
+    """
+
+    real: Repertoire
+    buffer: ReplayBuffer
+    start_state_sum: Array
+    start_state_count: Array
+    last_collided: Array
+
+    @classmethod
+    def of(cls, arrays: LoopArrays) -> Ledger:
+        """The ledger's fields of ``arrays``."""
+        return cls(**{f.name: getattr(arrays, f.name) for f in dataclasses.fields(cls)})
+
+    def into(self, arrays: LoopArrays) -> LoopArrays:
+        """``arrays`` with the ledger's fields replaced."""
+        return arrays.replace(**{f.name: getattr(self, f.name) for f in dataclasses.fields(self)})
+
+
 def init_arrays(config: Config) -> LoopArrays:
     """Empty archive, buffers and a freshly initialised model for ``config``."""
     key, init_key = jax.random.split(jax.random.key(config.seed))
@@ -114,19 +140,22 @@ def _uniform_slot(key: PRNGKey, mask: Array) -> Array:
     return jax.random.categorical(key, jnp.where(mask, 0.0, -jnp.inf))
 
 
-@jax.jit
 def _record_start_state(total: Array, count: Array, result: BehaviourResult) -> tuple[Array, Array]:
-    """Add the gait-start state (46,) of an execution to the running sum (finite ones only).
-
-    Takes the two small arrays, not the whole :class:`LoopArrays`: a jitted function that
-    returned the replay buffer would copy it on every call.
-    """
+    """Add the gait-start state (46,) of an execution to the running ``total`` (46,) and ``count`` () (finite ones only)."""
     start = result.trajectory.states[0]
     finite = jnp.all(jnp.isfinite(start))
     return total + jnp.where(finite, start, 0.0), count + finite.astype(jnp.int32)
 
 
-_signed_distance = jax.jit(arenas.signed_distance)
+@jax.jit
+def _selection_inputs(arena: arenas.Arena, pose: Array, last_collided: Array, mask: Array) -> dict[str, Array]:
+    """What ``Runner._choose`` branches on, for one host read instead of three.
+
+    The signed distance () of the pose (3,) to the unsafe set, the last collision flag (), and
+    whether the candidate mask (K,) holds any candidate (). The batched runner vmaps it.
+    """
+    distance = arenas.signed_distance(arena, pose[:2])
+    return {"distance": distance, "collided": last_collided, "any_candidate": jnp.any(mask)}
 
 
 @jax.jit
@@ -139,17 +168,111 @@ def _recovery_genotype(pose: Array, real: Repertoire, arena: arenas.Arena) -> Ar
     return real.genotypes[recover(pose, real.extras["local_end_pose"], is_filled(real), arena).index]
 
 
-@jax.jit
-def _add_to_archive(real: Repertoire, params: Array, result: BehaviourResult, disagreement: Array) -> tuple[Repertoire, Array]:
+def _add_to_archive(
+    real: Repertoire, params: Array, result: BehaviourResult, disagreement: Array, archivable: Array
+) -> tuple[Repertoire, Array]:
+    """Offer the executed genotype (36,) to the real archive; returns it and the () AddStatus.
+
+    ``archivable`` () False (a recovery move) masks the entry invalid: :func:`add` then reports
+    NOT_ADDED and leaves every cell as it was.
+    """
     extras = {"disagreement": disagreement[None], "local_end_pose": result.local_end_pose[None]}
-    real, status = add(real, params[None], result.descriptor[None], result.fitness[None], extras, result.valid[None])
+    valid = (result.valid & archivable)[None]
+    real, status = add(real, params[None], result.descriptor[None], result.fitness[None], extras, valid)
     return real, status[0]
 
 
-@jax.jit
 def _archive_summary(real: Repertoire) -> dict[str, Array]:
+    """The archive's () ``qd_score``, ``coverage``, ``num_filled`` and ``max_fitness`` for the log."""
     stats = archive_stats(real)
     return {"qd_score": stats.qd_score, "coverage": stats.coverage, "num_filled": stats.num_filled, "max_fitness": stats.max_fitness}
+
+
+def record(
+    ledger: Ledger,
+    params: Array,
+    result: BehaviourResult,
+    disagreement: Array,
+    archivable: Array,
+    arena: arenas.Arena,
+    model_step: int,
+) -> tuple[Ledger, dict[str, Array]]:
+    """One run's bookkeeping of an executed genotype ``params`` (36,), traced in both runners' jits.
+
+    Updates the start-state sum, the replay buffer, the collision flag and (if ``archivable`` ()
+    bool, traced: a recovery move is not) the real archive. The archive summary is left to the
+    caller: the batched runner computes it seed by seed (a vmapped sum over the cells rounds
+    differently).
+
+    Returns:
+        The ledger and the log row's device values: ``status`` () AddStatus, ``end_distance`` ()
+        (signed distance of the end pose to the unsafe set), ``end_pose`` (3,), ``start_pose``
+        (3,), ``descriptor`` (2,), and () ``fitness``, ``valid``, ``collided``, ``nan``,
+        ``disagreement``.
+    """
+    total, count = _record_start_state(ledger.start_state_sum, ledger.start_state_count, result)
+    real, status = _add_to_archive(ledger.real, params, result, disagreement, archivable)
+    ledger = Ledger(
+        real=real,
+        buffer=add_trajectory(ledger.buffer, result.trajectory, model_step),
+        start_state_sum=total,
+        start_state_count=count,
+        last_collided=result.collided,
+    )
+    out = {
+        "status": status, "end_distance": arenas.signed_distance(arena, result.end_pose[:2]),
+        "end_pose": result.end_pose, "start_pose": result.start_pose, "descriptor": result.descriptor,
+        "fitness": result.fitness, "valid": result.valid, "collided": result.collided, "nan": result.nan,
+        "disagreement": disagreement,
+    }
+    return ledger, out
+
+
+@partial(jax.jit, static_argnames="model_step", donate_argnums=0)
+def _record(
+    ledger: Ledger,
+    params: Array,
+    result: BehaviourResult,
+    disagreement: Array,
+    archivable: Array,
+    arena: arenas.Arena,
+    model_step: int,
+) -> tuple[Ledger, dict[str, Array]]:
+    """:func:`record` and the archive summary in one dispatch, for one host read of the outputs.
+
+    ``ledger`` is donated: the replay buffer and the archive are updated in place, not copied.
+    """
+    ledger, out = record(ledger, params, result, disagreement, archivable, arena, model_step)
+    return ledger, {**out, **_archive_summary(ledger.real)}
+
+
+def count_outcome(counters: Counters, out: dict[str, np.ndarray], reset: bool) -> None:
+    """Add one run's evaluation outcome (host copy of :func:`record`'s outputs) to its ``counters``."""
+    counters.evaluations += 1
+    counters.added_new += int(out["status"] == AddStatus.NEW)
+    counters.added_improved += int(out["status"] == AddStatus.IMPROVED)
+    counters.collisions += int(out["collided"])
+    counters.discarded_nan += int(out["nan"])
+    counters.invalid += int(~out["valid"])
+    counters.steps_outside += int(out["end_distance"] <= 0.0)
+    counters.resets += int(reset)
+
+
+def log_row(mode: str, out: dict[str, np.ndarray], reset: bool, counters: Counters) -> dict[str, Any]:
+    """The log row of one run's evaluation from the host copy of :func:`_record`'s outputs and the counters."""
+    status = AddStatus(int(out["status"])).name.lower()
+    row: dict[str, Any] = {"evaluation": counters.evaluations, "mode": mode, "status": status}
+    row.update(dict(zip(("x", "y", "yaw"), out["end_pose"].tolist())))
+    row.update(dict(zip(("start_x", "start_y"), out["start_pose"][:2].tolist())))
+    row.update(dict(zip(("descriptor_x", "descriptor_y"), out["descriptor"].tolist())))
+    row.update(
+        fitness=float(out["fitness"]), valid=bool(out["valid"]), collided=bool(out["collided"]),
+        end_distance=float(out["end_distance"]), reset=reset, disagreement=float(out["disagreement"]),
+    )
+    # The summary's keys in sorted order, as the values of a jitted dict come back.
+    row.update({k: float(out[k]) for k in ("coverage", "max_fitness", "num_filled", "qd_score")})
+    row.update(counters.as_dict())
+    return row
 
 
 class Runner:
@@ -211,13 +334,18 @@ class Runner:
             return jax.random.uniform(keys[0], (NUM_PARAMS,)), jnp.zeros(()), "random", True
         if algorithm == "vanilla_qd":
             return ask(keys[0], self.arrays.real, cfg.variation)[0], jnp.zeros(()), "variation", True
-        outside = not float(_signed_distance(self.arena, pose[:2])) > cfg.arena.beta
-        if algorithm == "rf_qd" and (outside or bool(self.arrays.last_collided)):
+        now = jax.device_get(
+            _selection_inputs(self.arena, pose, self.arrays.last_collided, self.arrays.candidates.mask)
+        )
+        outside = not float(now["distance"]) > cfg.arena.beta
+        if algorithm == "rf_qd" and (outside or bool(now["collided"])):
             return self._recovery(pose)
-        if not bool(jnp.any(self.arrays.candidates.mask)):
+        any_candidate = bool(now["any_candidate"])
+        if not any_candidate:
             self._refill(keys[1])
+            any_candidate = bool(jnp.any(self.arrays.candidates.mask))
         cand = self.arrays.candidates
-        if not bool(jnp.any(cand.mask)):
+        if not any_candidate:
             self.counters.empty_imagination += 1
             return ask(keys[0], self.arrays.real, cfg.variation)[0], jnp.zeros(()), "variation", True
         if algorithm == "rf_qd":
@@ -240,43 +368,18 @@ class Runner:
         pose = self.world.pose
         params, disagreement, mode, archivable = self._choose(pose, keys)
         result = self.world.execute(params)
-        total, count = _record_start_state(self.arrays.start_state_sum, self.arrays.start_state_count, result)
-        self.arrays = self.arrays.replace(
-            start_state_sum=total,
-            start_state_count=count,
-            buffer=add_trajectory(self.arrays.buffer, result.trajectory, cfg.model.model_step),
-            last_collided=result.collided,
+        ledger, out = _record(
+            Ledger.of(self.arrays), params, result, disagreement, archivable, self.arena, cfg.model.model_step
         )
-        status = AddStatus.NOT_ADDED
-        if archivable:
-            real, status = _add_to_archive(self.arrays.real, params, result, disagreement)
-            self.arrays = self.arrays.replace(real=real)
-            status = AddStatus(int(status))
+        self.arrays = ledger.into(self.arrays)
+        out = jax.device_get(out)  # one host read of every scalar the counters and the row need
+        reset = needs_reset(self.reset_rule, float(out["end_distance"]), cfg.arena.reset_margin, bool(out["collided"]))
         c = self.counters
-        c.evaluations += 1
-        c.added_new += int(status == AddStatus.NEW)
-        c.added_improved += int(status == AddStatus.IMPROVED)
-        c.collisions += int(result.collided)
-        c.discarded_nan += int(result.nan)
-        c.invalid += int(~result.valid)
-        end_distance = float(_signed_distance(self.arena, result.end_pose[:2]))
-        c.steps_outside += int(end_distance <= 0.0)
-        reset = needs_reset(self.reset_rule, end_distance, cfg.arena.reset_margin, bool(result.collided))
+        count_outcome(c, out, reset)
         if reset:
             self.world.reset()
-            c.resets += 1
         if cfg.loop.algorithm in MODEL_BASED and c.evaluations >= cfg.loop.random_init:
             since = c.evaluations - cfg.loop.random_init
             if since % cfg.loop.retrain_every == 0:
                 self._retrain(keys[2])
-        row: dict[str, Any] = {"evaluation": c.evaluations, "mode": mode, "status": status.name.lower()}
-        row.update(dict(zip(("x", "y", "yaw"), np.asarray(result.end_pose).tolist())))
-        row.update(dict(zip(("start_x", "start_y"), np.asarray(result.start_pose[:2]).tolist())))
-        row.update(dict(zip(("descriptor_x", "descriptor_y"), np.asarray(result.descriptor).tolist())))
-        row.update(
-            fitness=float(result.fitness), valid=bool(result.valid), collided=bool(result.collided),
-            end_distance=end_distance, reset=reset, disagreement=float(disagreement),
-        )
-        row.update({k: float(v) for k, v in _archive_summary(self.arrays.real).items()})
-        row.update(c.as_dict())
-        return row
+        return log_row(mode, out, reset, c)

@@ -53,22 +53,23 @@ from rfqd_jax.algorithms.counters import Counters
 from rfqd_jax.algorithms.imagined_qd import ImaginationSetup, imagined_repertoire, predict
 from rfqd_jax.algorithms.loop import (
     MODEL_BASED,
+    Ledger,
     LoopArrays,
-    _add_to_archive,
     _archive_summary,
-    _record_start_state,
     _recovery_genotype,
+    _selection_inputs,
     _uniform_slot,
+    count_outcome,
     init_arrays,
+    log_row,
+    record,
 )
 from rfqd_jax.algorithms.resets import needs_reset, reset_rule
 from rfqd_jax.config import Config, VariationConfig
 from rfqd_jax.controller import NUM_PARAMS
-from rfqd_jax.model.replay_buffer import add_trajectory
 from rfqd_jax.model.seed_training import train_seeds
 from rfqd_jax.model.training import TrainReport
 from rfqd_jax.qd.map_elites import ask
-from rfqd_jax.qd.repertoire import AddStatus
 from rfqd_jax.seed_axis import stack_trees, tree_where, where_seeds
 from rfqd_jax.selection.policy import SelectionParams
 from rfqd_jax.sharding import check_divisible, initialize_distributed, mesh_from_config, process_seeds, shard_leading
@@ -80,8 +81,8 @@ MODES = ("random", "variation", "recovery", "candidate")
 """Row ``mode`` names, indexed by the integer modes of :class:`Choice`."""
 RANDOM, VARIATION, RECOVERY, CANDIDATE = range(len(MODES))
 
-_signed_distances = jax.jit(jax.vmap(arenas.signed_distance))
-"""(S,) signed distances of (S, 2) points, each in its seed's arena; the same floats as ``Runner``'s."""
+_seed_selection_inputs = jax.jit(jax.vmap(_selection_inputs))
+"""``loop._selection_inputs`` per seed: (S,) distances, collision flags and any-candidate flags."""
 
 
 # --------------------------------------------------------------------------- the loop, vmapped
@@ -191,33 +192,22 @@ def _candidate_choice(
 
 @partial(jax.jit, static_argnames="model_step", donate_argnums=0)
 def _record(
-    arrays: LoopArrays, choice: Choice, result: BehaviourResult, model_step: int
-) -> tuple[LoopArrays, dict[str, Array]]:
-    """``Runner.step``'s bookkeeping after the execution, per seed.
+    ledger: Ledger, choice: Choice, result: BehaviourResult, arena: arenas.Arena, model_step: int
+) -> tuple[Ledger, dict[str, Array]]:
+    """``loop.record`` per seed (recovery moves not archivable), then each seed's archive summary.
 
-    ``arrays`` is donated: the replay buffers are updated in place, not copied.
+    ``ledger`` is donated: the replay buffers and archives are updated in place, not copied.
 
     Returns:
-        The arrays (start state, replay buffer, archive updated) and per-seed (S,) outputs:
-        ``status`` (AddStatus) and the archive summary.
+        The ledgers and ``loop._record``'s outputs, with a leading seed axis S.
     """
 
-    def one(a: LoopArrays, c: Choice, r: BehaviourResult) -> tuple[LoopArrays, dict[str, Array]]:
-        total, count = _record_start_state(a.start_state_sum, a.start_state_count, r)
-        a = a.replace(
-            start_state_sum=total,
-            start_state_count=count,
-            buffer=add_trajectory(a.buffer, r.trajectory, model_step),
-            last_collided=r.collided,
-        )
-        archivable = c.mode != RECOVERY
-        added, status = _add_to_archive(a.real, c.params, r, c.disagreement)
-        real = tree_where(archivable, added, a.real)
-        return a.replace(real=real), {"status": jnp.where(archivable, status, AddStatus.NOT_ADDED)}
+    def one(book: Ledger, c: Choice, r: BehaviourResult, ar: arenas.Arena) -> tuple[Ledger, dict[str, Array]]:
+        return record(book, c.params, r, c.disagreement, c.mode != RECOVERY, ar, model_step)
 
-    arrays, out = jax.vmap(one)(arrays, choice, result)
+    ledger, out = jax.vmap(one)(ledger, choice, result, arena)
     # Seed by seed: a vmapped sum over the cells rounds differently from the sequential one.
-    return arrays, {**out, **jax.lax.map(_archive_summary, arrays.real)}
+    return ledger, {**out, **jax.lax.map(_archive_summary, ledger.real)}
 
 
 @partial(jax.jit, static_argnames="setup")
@@ -230,6 +220,11 @@ def _rescore(arrays: LoopArrays, setup: ImaginationSetup) -> CandidateBuffer:
         return tree_where(jnp.any(cand.mask), new, cand)
 
     return jax.vmap(one)(arrays)
+
+
+def _seed_out(out: dict[str, np.ndarray], s: int) -> dict[str, np.ndarray]:
+    """Seed ``s``'s share of a step's host outputs, without the seed axis (as ``Runner`` has them)."""
+    return {k: v[s] for k, v in out.items()}
 
 
 class BatchedRunner:
@@ -295,15 +290,14 @@ class BatchedRunner:
             return _random_choice(keys[:, 0])
         if cfg.loop.algorithm == "vanilla_qd":
             return _variation_choice(keys[:, 0], self.arrays, cfg.variation)
-        distance, has_candidates = jax.device_get(
-            (_signed_distances(self.arena, poses[:, :2]), jnp.any(self.arrays.candidates.mask, axis=-1))
+        now = jax.device_get(
+            _seed_selection_inputs(self.arena, poses, self.arrays.last_collided, self.arrays.candidates.mask)
         )
         # Runner._choose's rule, on the same (float64) numbers: recover within beta of the unsafe
         # set, or after a collision.
-        collided = np.asarray(jax.device_get(self.arrays.last_collided))
-        outside = ~(distance.astype(np.float64) > cfg.arena.beta)
-        recovering = (outside | collided) & (cfg.loop.algorithm == "rf_qd")
-        needed = ~recovering & ~has_candidates
+        outside = ~(now["distance"].astype(np.float64) > cfg.arena.beta)
+        recovering = (outside | now["collided"]) & (cfg.loop.algorithm == "rf_qd")
+        needed = ~recovering & ~now["any_candidate"]
         if needed.any():
             candidates, generations = _refill(
                 keys[:, 1], self.arrays, needed, self.setup, cfg.imagination.candidate_capacity
@@ -339,39 +333,16 @@ class BatchedRunner:
         )
         model_based = cfg.loop.algorithm in MODEL_BASED
         for s, c in enumerate(self.counters):
-            c.evaluations += 1
-            c.added_new += int(out["status"][s] == AddStatus.NEW)
-            c.added_improved += int(out["status"][s] == AddStatus.IMPROVED)
-            c.collisions += int(out["collided"][s])
-            c.discarded_nan += int(out["nan"][s])
-            c.invalid += int(~out["valid"][s])
-            c.steps_outside += int(end_distance[s] <= 0.0)
+            count_outcome(c, _seed_out(out, s), bool(reset[s]))
             c.recovery_steps += int(out["mode"][s] == RECOVERY)
             c.fallbacks += int(out["fallback"][s])
             c.empty_imagination += int(model_based and out["mode"][s] == VARIATION)
-            c.resets += int(reset[s])
         return reset
 
     def _row(self, s: int, out: dict[str, np.ndarray], reset: bool) -> dict[str, Any]:
-        """Seed ``s``'s log row, the fields of ``Runner.step``'s row plus ``seed``."""
-        c = self.counters[s]
-        row: dict[str, Any] = {
-            "seed": self.seeds[s],
-            "evaluation": c.evaluations,
-            "mode": MODES[int(out["mode"][s])],
-            "status": AddStatus(int(out["status"][s])).name.lower(),
-        }
-        row.update(dict(zip(("x", "y", "yaw"), out["end_pose"][s].tolist())))
-        row.update(dict(zip(("start_x", "start_y"), out["start_pose"][s, :2].tolist())))
-        row.update(dict(zip(("descriptor_x", "descriptor_y"), out["descriptor"][s].tolist())))
-        row.update(
-            fitness=float(out["fitness"][s]), valid=bool(out["valid"][s]), collided=bool(out["collided"][s]),
-            end_distance=float(out["end_distance"][s]), reset=bool(reset), disagreement=float(out["disagreement"][s]),
-        )
-        # Runner's order (its jitted summary dict comes back key-sorted): logs equal byte for byte.
-        row.update({k: float(out[k][s]) for k in ("coverage", "max_fitness", "num_filled", "qd_score")})
-        row.update(c.as_dict())
-        return row
+        """Seed ``s``'s log row, ``Runner.step``'s row after ``seed``."""
+        row = log_row(MODES[int(out["mode"][s])], _seed_out(out, s), reset, self.counters[s])
+        return {"seed": self.seeds[s], **row}
 
     def step(self) -> list[dict[str, Any]]:
         """Execute one behaviour per seed and update everything; returns the S log rows."""
@@ -379,14 +350,9 @@ class BatchedRunner:
         keys = _step_keys(self.arrays.key, self.evaluation)
         choice = self._choose(self.world.poses(), keys)
         result = self.world.execute(choice.params)
-        self.arrays, recorded = _record(self.arrays, choice, result, cfg.model.model_step)
-        end_distance = _signed_distances(self.arena, result.end_pose[:, :2])
-        out = jax.device_get({
-            **recorded, "end_distance": end_distance,
-            "mode": choice.mode, "fallback": choice.fallback, "disagreement": choice.disagreement,
-            "end_pose": result.end_pose, "start_pose": result.start_pose, "descriptor": result.descriptor,
-            "fitness": result.fitness, "valid": result.valid, "collided": result.collided, "nan": result.nan,
-        })
+        ledger, recorded = _record(Ledger.of(self.arrays), choice, result, self.arena, cfg.model.model_step)
+        self.arrays = ledger.into(self.arrays)
+        out = jax.device_get({**recorded, "mode": choice.mode, "fallback": choice.fallback})
         reset = self._count(out)
         if reset.any():
             self.world.reset(reset)

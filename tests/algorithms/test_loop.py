@@ -1,5 +1,8 @@
 """The reset-free loop on the real hexapod (MuJoCo C world), with small models."""
 
+from pathlib import Path
+
+import jax
 import numpy as np
 import pytest
 
@@ -75,6 +78,39 @@ def test_the_first_recovery_compiles_one_function():
         assert compiles() <= 1
     assert mode == "recovery" and not archivable and runner.counters.recovery_steps == 2
     np.testing.assert_array_equal(np.asarray(first), np.asarray(second))
+
+
+def _xla_runs(trace_dir: Path) -> tuple[int, set[str]]:
+    """XLA programs executed in the profile under ``trace_dir``, and the jitted functions that ran them."""
+    (path,) = trace_dir.glob("**/*.xplane.pb")
+    names = [e.name for plane in jax.profiler.ProfileData.from_file(str(path)).planes for line in plane.lines for e in line.events]
+    runs = sum(name == "CommonPjRtLoadedExecutable::ExecuteHelperOnSingleDevice" for name in names)
+    return runs, {name[len("PjitFunction(") : -1] for name in names if name.startswith("PjitFunction(")}
+
+
+def test_the_bookkeeping_after_the_world_is_one_dispatch(tmp_path):
+    """A warm candidate step runs one XLA program after the world, ``loop._record``, and compiles nothing.
+
+    Before the fusion the same window ran 14 programs (jitted pieces and op-by-op reads of the result).
+    """
+    runner = _runner("rf_qd", "loop.budget=30", "loop.random_init=20", "loop.retrain_every=10")
+    for _ in range(24):  # past the first training (evaluation 20); the next one is at 30
+        runner.step()
+    execute = runner.world.execute
+
+    def execute_then_trace(params: jax.Array) -> object:
+        result = jax.block_until_ready(execute(params))
+        jax.profiler.start_trace(str(tmp_path))
+        return result
+
+    runner.world.execute = execute_then_trace
+    before = trace_count()
+    try:
+        row = runner.step()
+    finally:
+        jax.profiler.stop_trace()
+    assert row["mode"] == "candidate" and trace_count() == before
+    assert _xla_runs(tmp_path) == (1, {"_record"})
 
 
 @pytest.mark.slow
