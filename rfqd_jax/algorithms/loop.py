@@ -14,7 +14,10 @@ One real evaluation per :meth:`Runner.step`, in plain Python calling jitted piec
 * ``naive_da_qd``: DA-QD never reset;
 * ``vanilla_qd``: Iso+LineDD offspring of the real archive executed directly, no model.
 
-Every algorithm starts with ``loop.random_init`` uniformly random genotypes. Every
+Every algorithm starts with ``loop.random_init`` uniformly random genotypes; RF-QD's
+recovery policy guards this phase too, as soon as the real archive holds an entry (the
+paper's Algorithm 1 initialises before its loop and is silent on safety there; unguarded, one
+seed in ten of our Table 1 runs walked out past the reset margin in its first 100 gaits). Every
 executed behaviour (recovery ones too) enters the replay buffer; only valid ones (no
 collision, fall or NaN) that were not recovery moves can enter the real archive. Keys are
 ``fold_in(seed key, evaluation index)``, so a run resumed from a checkpoint draws exactly
@@ -148,14 +151,20 @@ def _record_start_state(total: Array, count: Array, result: BehaviourResult) -> 
 
 
 @jax.jit
-def _selection_inputs(arena: arenas.Arena, pose: Array, last_collided: Array, mask: Array) -> dict[str, Array]:
-    """What ``Runner._choose`` branches on, for one host read instead of three.
+def _selection_inputs(
+    arena: arenas.Arena, pose: Array, last_collided: Array, mask: Array, real: Repertoire
+) -> dict[str, Array]:
+    """What ``Runner._choose`` branches on, for one host read instead of four.
 
-    The signed distance () of the pose (3,) to the unsafe set, the last collision flag (), and
-    whether the candidate mask (K,) holds any candidate (). The batched runner vmaps it.
+    The signed distance () of the pose (3,) to the unsafe set, the last collision flag (),
+    whether the candidate mask (K,) holds any candidate (), and whether the real archive holds
+    an entry (), without which there is nothing to recover with. The batched runner vmaps it.
     """
     distance = arenas.signed_distance(arena, pose[:2])
-    return {"distance": distance, "collided": last_collided, "any_candidate": jnp.any(mask)}
+    return {
+        "distance": distance, "collided": last_collided, "any_candidate": jnp.any(mask),
+        "any_entry": jnp.any(is_filled(real)),
+    }
 
 
 @jax.jit
@@ -326,20 +335,26 @@ class Runner:
         self.counters.recovery_steps += 1
         return _recovery_genotype(pose, self.arrays.real, self.arena), jnp.zeros(()), "recovery", False
 
+    def _random(self, key: PRNGKey) -> tuple[Array, Array, str, bool]:
+        """A uniformly random genotype (36,): the random initialisation."""
+        return jax.random.uniform(key, (NUM_PARAMS,)), jnp.zeros(()), "random", True
+
     def _choose(self, pose: Array, keys: tuple[PRNGKey, ...]) -> tuple[Array, Array, str, bool]:
         """Genotype (36,), its predicted disagreement, the mode, and whether it may be archived."""
         cfg = self.config
         algorithm = cfg.loop.algorithm
-        if self.counters.evaluations < cfg.loop.random_init:
-            return jax.random.uniform(keys[0], (NUM_PARAMS,)), jnp.zeros(()), "random", True
+        initialising = self.counters.evaluations < cfg.loop.random_init
+        if initialising and algorithm != "rf_qd":
+            return self._random(keys[0])
         if algorithm == "vanilla_qd":
             return ask(keys[0], self.arrays.real, cfg.variation)[0], jnp.zeros(()), "variation", True
-        now = jax.device_get(
-            _selection_inputs(self.arena, pose, self.arrays.last_collided, self.arrays.candidates.mask)
-        )
-        outside = not float(now["distance"]) > cfg.arena.beta
-        if algorithm == "rf_qd" and (outside or bool(now["collided"])):
+        a = self.arrays
+        now = jax.device_get(_selection_inputs(self.arena, pose, a.last_collided, a.candidates.mask, a.real))
+        unsafe = not float(now["distance"]) > cfg.arena.beta or bool(now["collided"])
+        if algorithm == "rf_qd" and unsafe and bool(now["any_entry"]):
             return self._recovery(pose)
+        if initialising:
+            return self._random(keys[0])
         any_candidate = bool(now["any_candidate"])
         if not any_candidate:
             self._refill(keys[1])

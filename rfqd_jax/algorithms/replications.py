@@ -70,6 +70,7 @@ from rfqd_jax.controller import NUM_PARAMS
 from rfqd_jax.model.seed_training import train_seeds
 from rfqd_jax.model.training import TrainReport
 from rfqd_jax.qd.map_elites import ask
+from rfqd_jax.qd.repertoire import Repertoire
 from rfqd_jax.seed_axis import stack_trees, tree_where, where_seeds
 from rfqd_jax.selection.policy import SelectionParams
 from rfqd_jax.sharding import check_divisible, initialize_distributed, mesh_from_config, process_seeds, shard_leading
@@ -82,7 +83,7 @@ MODES = ("random", "variation", "recovery", "candidate")
 RANDOM, VARIATION, RECOVERY, CANDIDATE = range(len(MODES))
 
 _seed_selection_inputs = jax.jit(jax.vmap(_selection_inputs))
-"""``loop._selection_inputs`` per seed: (S,) distances, collision flags and any-candidate flags."""
+"""``loop._selection_inputs`` per seed: (S,) distances, collision, any-candidate and any-entry flags."""
 
 
 # --------------------------------------------------------------------------- the loop, vmapped
@@ -121,6 +122,17 @@ def _step_keys(keys: PRNGKey, evaluation: Array) -> PRNGKey:
 def _random_choice(keys: PRNGKey) -> Choice:
     """Uniformly random genotypes from the (S,) keys (random-init phase)."""
     return _uniform_choice(jax.vmap(lambda k: jax.random.uniform(k, (NUM_PARAMS,)))(keys), RANDOM)
+
+
+@jax.jit
+def _init_choice(keys: PRNGKey, real: Repertoire, poses: Array, arena: arenas.Arena, recovering: Array) -> Choice:
+    """Random-init phase: random genotypes, recovery for the (S,) ``recovering`` seeds (RF-QD)."""
+    random = _random_choice(keys)
+    recovery = jax.vmap(_recovery_genotype)(poses, real, arena)
+    return random.replace(
+        params=jnp.where(recovering[:, None], recovery, random.params),
+        mode=jnp.where(recovering, RECOVERY, RANDOM).astype(jnp.int32),
+    )
 
 
 @partial(jax.jit, static_argnames="variation")
@@ -286,17 +298,19 @@ class BatchedRunner:
     def _choose(self, poses: Array, keys: PRNGKey) -> Choice:
         """Every seed's behaviour; refills the seeds' buffers that need it and counts refills."""
         cfg = self.config
-        if self.evaluation < cfg.loop.random_init:
+        initialising = self.evaluation < cfg.loop.random_init
+        if initialising and cfg.loop.algorithm != "rf_qd":
             return _random_choice(keys[:, 0])
         if cfg.loop.algorithm == "vanilla_qd":
             return _variation_choice(keys[:, 0], self.arrays, cfg.variation)
-        now = jax.device_get(
-            _seed_selection_inputs(self.arena, poses, self.arrays.last_collided, self.arrays.candidates.mask)
-        )
+        a = self.arrays
+        now = jax.device_get(_seed_selection_inputs(self.arena, poses, a.last_collided, a.candidates.mask, a.real))
         # Runner._choose's rule, on the same (float64) numbers: recover within beta of the unsafe
-        # set, or after a collision.
+        # set, or after a collision, once the archive holds an entry.
         outside = ~(now["distance"].astype(np.float64) > cfg.arena.beta)
-        recovering = (outside | now["collided"]) & (cfg.loop.algorithm == "rf_qd")
+        recovering = (outside | now["collided"]) & now["any_entry"] & (cfg.loop.algorithm == "rf_qd")
+        if initialising:
+            return _init_choice(keys[:, 0], a.real, poses, self.arena, recovering)
         needed = ~recovering & ~now["any_candidate"]
         if needed.any():
             candidates, generations = _refill(

@@ -113,6 +113,28 @@ def test_the_bookkeeping_after_the_world_is_one_dispatch(tmp_path):
     assert _xla_runs(tmp_path) == (1, {"_record"})
 
 
+def test_rf_qd_recovers_during_the_random_initialisation():
+    """In a 0.4 m circle random gaits soon end near the border: RF-QD then recovers, DA-QD does not.
+
+    Each recovery starts from a pose within beta of the unsafe set (or after a collision; not
+    after a reset) and only once the archive holds an entry; the other initial steps are random gaits.
+    """
+    extra = ["loop.budget=16", "loop.random_init=16", "arena.radius=0.4", "arena.reset_margin=0.15", "seed=1"]
+    rows = {alg: [] for alg in ("rf_qd", "da_qd")}
+    for alg in rows:
+        runner = _runner(alg, *extra)
+        while not runner.done:
+            rows[alg].append(runner.step())
+    assert {r["mode"] for r in rows["da_qd"]} == {"random"}
+    modes = [r["mode"] for r in rows["rf_qd"]]
+    assert "recovery" in modes and "random" in modes and set(modes) == {"random", "recovery"}
+    beta = load_config(overrides=SMALL).arena.beta
+    for before, row in zip(rows["rf_qd"], rows["rf_qd"][1:]):
+        unsafe = (before["end_distance"] <= beta or before["collided"]) and not before["reset"]
+        assert (row["mode"] == "recovery") == (unsafe and before["num_filled"] > 0), (before, row)
+    assert rows["rf_qd"][-1]["recovery_steps"] == modes.count("recovery")
+
+
 @pytest.mark.slow
 def test_rf_qd_is_safer_than_the_baselines_in_a_small_circle():
     """Same seed and budget, a 0.8 m circle: RF-QD leaves it less and is reset less."""
@@ -146,14 +168,19 @@ def test_room_with_columns_and_recovery_fallback_runs():
 
 
 def test_rf_qd_recovers_after_a_collision():
-    """A column right in front of the robot: after every collided behaviour RF-QD runs a recovery move."""
+    """A column right in front of the robot: after every collided behaviour RF-QD runs a recovery move.
+
+    From the first archive entry on, random initialisation included; nowhere else (the column
+    is never within beta of the torso's end pose here).
+    """
     runner = _runner(
         "rf_qd", "arena.kind=room", "arena.columns=[[0.45, 0.0]]", "loop.budget=40", "loop.random_init=30",
         "loop.retrain_every=10",
     )
     rows = [runner.step() for _ in range(40)]
-    assert rows[29]["collided"]  # measured for this seed: the last random behaviour hits the column
-    followed = [(a, b) for a, b in zip(rows[29:-1], rows[30:]) if a["collided"]]
-    assert len(followed) >= 2  # the last random one and at least one RF-QD candidate collided
+    pairs = [(a, b) for a, b in zip(rows, rows[1:]) if a["num_filled"] > 0]
+    followed = [(a, b) for a, b in pairs if a["collided"]]
+    assert len([a for a, _ in followed if a["evaluation"] <= 30]) >= 1  # random gaits hit the column
+    assert len([a for a, _ in followed if a["mode"] == "candidate"]) >= 1  # and an RF-QD candidate did
     assert all(b["mode"] == "recovery" for _, b in followed)
-    assert all(not b["mode"] == "recovery" for a, b in zip(rows[29:-1], rows[30:]) if not a["collided"])
+    assert all(b["mode"] != "recovery" for a, b in pairs if not a["collided"])

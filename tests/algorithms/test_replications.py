@@ -73,12 +73,15 @@ def test_rf_qd_batched_equals_sequential_runs():
     _assert_same_rows(rows, list(sequential))
     _assert_same_archives(batched, list(runners))
     # the run exercised the per-seed masks: seeds in different modes at one evaluation, a
-    # refill needed by one seed only, fallbacks and recoveries
+    # refill needed by one seed only, fallbacks and recoveries, one seed recovering while the
+    # other still draws random gaits (random_init = 8)
     assert any(r[0]["mode"] != r[1]["mode"] for r in rows)
+    assert any({r[0]["mode"], r[1]["mode"]} == {"random", "recovery"} for r in rows[:8])
     refills = np.diff(np.array([[row["refills"] for row in r] for r in rows]), axis=0)
     assert any(step[0] != step[1] for step in refills)
     last = rows[-1]
-    assert all(r["recovery_steps"] > 0 and r["fallbacks"] > 0 for r in last)
+    assert all(r["recovery_steps"] > 0 for r in last)
+    assert sorted(r["fallbacks"] > 0 for r in last) == [False, True]  # one seed fell back, one did not
     assert all(r["retrains"] == 4 for r in last)
     reports = [runner.last_train_report for runner in runners]
     assert [(r.epochs, r.best_epoch, r.num_train) for r in batched.last_train_reports] == [
