@@ -55,6 +55,7 @@ from rfqd_jax.qd.map_elites import ask
 from rfqd_jax.qd.metrics import archive_stats
 from rfqd_jax.qd.repertoire import AddStatus, Repertoire, add, is_filled, repertoire_from_config
 from rfqd_jax.selection.policy import SelectionParams
+from rfqd_jax.seed_axis import tree_where
 from rfqd_jax.selection.recovery import recover
 from rfqd_jax.sharding import batch_sharding
 from rfqd_jax.state import STATE_DIM
@@ -255,6 +256,22 @@ def _record(
     return ledger, {**out, **_archive_summary(ledger.real)}
 
 
+def rescore(arrays: LoopArrays, setup: ImaginationSetup) -> CandidateBuffer:
+    """The candidate buffer re-predicted by the (retrained) model; an empty buffer is kept as is.
+
+    Computed at every retraining, empty buffer or not: one program compiled at the first
+    retraining, no host read, where a branch on emptiness compiled it at the first retraining
+    that met a non-empty buffer (thousands of evaluations in, on the GPU). The batched runner
+    vmaps it.
+    """
+    cand = arrays.candidates
+    new = rescored(cand, predict(arrays.model_state, cand.params, arrays.start_state, setup))
+    return tree_where(jnp.any(cand.mask), new, cand)
+
+
+_rescore = jax.jit(rescore, static_argnames="setup")
+
+
 def count_outcome(counters: Counters, out: dict[str, np.ndarray], reset: bool) -> None:
     """Add one run's evaluation outcome (host copy of :func:`record`'s outputs) to its ``counters``."""
     counters.evaluations += 1
@@ -312,10 +329,7 @@ class Runner:
     def _retrain(self, key: PRNGKey) -> None:
         self.arrays = self.arrays.replace(model_state=self._train(key))
         self.counters.retrains += 1
-        cand = self.arrays.candidates
-        if bool(jnp.any(cand.mask)):
-            pred = predict(self.arrays.model_state, cand.params, self.arrays.start_state, self.setup)
-            self.arrays = self.arrays.replace(candidates=rescored(cand, pred))
+        self.arrays = self.arrays.replace(candidates=_rescore(self.arrays, self.setup))
 
     def _train(self, key: PRNGKey) -> ModelState:
         model_state, self.last_train_report = train(self.arrays.model_state, self.arrays.buffer, key, self.config.model)

@@ -48,9 +48,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from rfqd_jax import arenas
-from rfqd_jax.algorithms.candidates import CandidateBuffer, candidates_from_imagination, rescored, select_and_take, take
+from rfqd_jax.algorithms.candidates import CandidateBuffer, candidates_from_imagination, select_and_take, take
 from rfqd_jax.algorithms.counters import Counters
-from rfqd_jax.algorithms.imagined_qd import ImaginationSetup, imagined_repertoire, predict
+from rfqd_jax.algorithms.imagined_qd import ImaginationSetup, imagined_repertoire
 from rfqd_jax.algorithms.loop import (
     MODEL_BASED,
     Ledger,
@@ -63,6 +63,7 @@ from rfqd_jax.algorithms.loop import (
     init_arrays,
     log_row,
     record,
+    rescore,
 )
 from rfqd_jax.algorithms.resets import needs_reset, reset_rule
 from rfqd_jax.config import Config, VariationConfig
@@ -224,14 +225,8 @@ def _record(
 
 @partial(jax.jit, static_argnames="setup")
 def _rescore(arrays: LoopArrays, setup: ImaginationSetup) -> CandidateBuffer:
-    """Each non-empty candidate buffer re-predicted by its seed's retrained model."""
-
-    def one(a: LoopArrays) -> CandidateBuffer:
-        cand = a.candidates
-        new = rescored(cand, predict(a.model_state, cand.params, a.start_state, setup))
-        return tree_where(jnp.any(cand.mask), new, cand)
-
-    return jax.vmap(one)(arrays)
+    """``loop.rescore`` per seed: each non-empty candidate buffer re-predicted by its seed's retrained model."""
+    return jax.vmap(lambda a: rescore(a, setup))(arrays)
 
 
 def _seed_out(out: dict[str, np.ndarray], s: int) -> dict[str, np.ndarray]:

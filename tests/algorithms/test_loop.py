@@ -80,6 +80,27 @@ def test_the_first_recovery_compiles_one_function():
     np.testing.assert_array_equal(np.asarray(first), np.asarray(second))
 
 
+def test_retraining_compiles_nothing_after_the_first_whether_candidates_wait_or_not():
+    """The first retraining meets an empty candidate buffer, the second a full one: no new program.
+
+    (Rescoring only non-empty buffers compiled the re-prediction at the first retraining that met
+    one: on the GPU after 5,000 evaluations.)
+    """
+    runner = _runner("rf_qd", "loop.budget=20", "loop.random_init=6")
+    for _ in range(6):  # the sixth ends the random initialisation with the first retraining
+        runner.step()
+    assert runner.counters.retrains == 1 and not np.asarray(runner.arrays.candidates.mask).any()
+    key = jax.random.key(0)
+    runner._refill(key)
+    waiting = np.asarray(runner.arrays.candidates.mask)
+    assert waiting.any()
+    with count_compiles() as compiles:
+        runner._retrain(key)
+        assert compiles() == 0
+    rescored = runner.arrays.candidates
+    assert (np.asarray(rescored.mask) <= waiting).all() and runner.counters.retrains == 2
+
+
 def _xla_runs(trace_dir: Path) -> tuple[int, set[str]]:
     """XLA programs executed in the profile under ``trace_dir``, and the jitted functions that ran them."""
     (path,) = trace_dir.glob("**/*.xplane.pb")
