@@ -54,8 +54,8 @@ from rfqd_jax.model.training import ModelState, init_model_state, train
 from rfqd_jax.qd.map_elites import ask
 from rfqd_jax.qd.metrics import archive_stats
 from rfqd_jax.qd.repertoire import AddStatus, Repertoire, add, is_filled, repertoire_from_config
-from rfqd_jax.selection.policy import SelectionParams
 from rfqd_jax.seed_axis import tree_where
+from rfqd_jax.selection.policy import SelectionParams
 from rfqd_jax.selection.recovery import recover
 from rfqd_jax.sharding import batch_sharding
 from rfqd_jax.state import STATE_DIM
