@@ -5,9 +5,11 @@
 
 The run is a normal :class:`rfqd_jax.algorithms.loop.Runner`; the timers wrap its world,
 its refill (QD in imagination), its retraining and the selection policy, each timed to
-completion (``block_until_ready``). "other" is the rest of a step (archive insertion,
-replay buffer, counters). Compilation falls in the first calls; it is reported apart by
-also timing a second, warm window of the same run.
+completion (``block_until_ready``). The bookkeeping around them is split too: the step's
+keys, the robot's pose, the selection's inputs (distance to the unsafe set, collision and
+"any candidate?" flags) and the record of the outcome (archive, replay buffer, the row's
+values); "rest" is what is left (Python, counters, host reads). Compilation falls in the
+first calls; it is reported apart by also timing a second, warm window of the same run.
 """
 
 from __future__ import annotations
@@ -39,10 +41,13 @@ def _count_compiles(event: str, duration: float, **kwargs) -> None:
         _COMPILES["names"].append((_COMPILES["evaluation"], kwargs.get("fun_name", "?")))
 
 
-def _timed(totals: dict[str, float], name: str, fn):
+def _timed(totals: dict[str, float], name: str, fn, state=None):
+    """``fn`` timed to completion of its outputs, or of ``state()`` for methods that update the runner in place."""
+
     def wrapper(*args, **kwargs):
         start = time.perf_counter()
-        out = jax.block_until_ready(fn(*args, **kwargs))
+        out = fn(*args, **kwargs)
+        jax.block_until_ready(out if state is None else state())
         totals[name] += time.perf_counter() - start
         return out
 
@@ -63,9 +68,14 @@ def main() -> None:
     runner = Runner(config)
     totals: dict[str, float] = defaultdict(float)
     runner.world.execute = _timed(totals, "world", runner.world.execute)
-    runner._refill = _timed(totals, "imagination", runner._refill)
-    runner._retrain = _timed(totals, "training", runner._retrain)
+    runner._refill = _timed(totals, "imagination", runner._refill, lambda: runner.arrays)
+    runner._retrain = _timed(totals, "training", runner._retrain, lambda: runner.arrays)
     loop.choose = _timed(totals, "selection", loop.choose)
+    runner._keys = _timed(totals, "keys", runner._keys)
+    world_type = type(runner.world)
+    world_type.pose = property(_timed(totals, "pose", world_type.pose.fget))
+    loop._selection_inputs = _timed(totals, "inputs", loop._selection_inputs)
+    loop._record = _timed(totals, "record", loop._record)
     warm_from = args.warm_from if args.warm_from is not None else args.budget // 2
     windows = {}
     start, snapshot = time.perf_counter(), None
@@ -82,16 +92,14 @@ def main() -> None:
     windows["whole"] = (end - start, dict(totals), args.budget)
     if snapshot is not None:
         windows["warm"] = (end - snapshot[0], {k: totals[k] - snapshot[1].get(k, 0.0) for k in totals}, args.budget - warm_from)
-    print(f"{'window':<6} {'evals':>6} {'s/eval':>8} {'world':>8} {'select':>8} {'imagine':>8} {'train':>8} {'other':>8}  (ms per evaluation)")
+    columns = ("world", "selection", "imagination", "training", "keys", "pose", "inputs", "record", "rest")
+    print(f"{'window':<6} {'evals':>6} {'s/eval':>7}" + "".join(f" {c[:7]:>7}" for c in columns) + "  (ms per evaluation)")
     report = {}
     for name, (wall, parts, evals) in windows.items():
         per = {k: 1e3 * v / evals for k, v in parts.items()}
-        per["other"] = 1e3 * wall / evals - sum(per.values())
+        per["rest"] = 1e3 * wall / evals - sum(per.values())
         report[name] = {"evaluations": evals, "wall_s": wall, "ms_per_evaluation": per}
-        print(
-            f"{name:<6} {evals:>6} {wall / evals:>8.3f} {per.get('world', 0):>8.1f} {per.get('selection', 0):>8.2f} "
-            f"{per.get('imagination', 0):>8.1f} {per.get('training', 0):>8.1f} {per['other']:>8.1f}"
-        )
+        print(f"{name:<6} {evals:>6} {wall / evals:>7.3f}" + "".join(f" {per.get(c, 0):>7.2f}" for c in columns))
     report["counters"] = runner.counters.as_dict()
     report["compilations"] = _COMPILES["count"]
     if snapshot is not None:

@@ -138,6 +138,17 @@ def init_arrays(config: Config) -> LoopArrays:
     )
 
 
+def step_keys(key: PRNGKey, evaluation: Array) -> PRNGKey:
+    """The (4,) keys of one step (choice, refill, retraining, spare): ``split(fold_in(key, evaluation), 4)``."""
+    return jax.random.split(jax.random.fold_in(key, evaluation), 4)
+
+
+@jax.jit
+def _step_keys(key: PRNGKey, evaluation: Array) -> tuple[PRNGKey, ...]:
+    """:func:`step_keys` as four keys in one dispatch (op by op it was three programs a step)."""
+    return tuple(step_keys(key, evaluation))
+
+
 @jax.jit
 def _uniform_slot(key: PRNGKey, mask: Array) -> Array:
     """A uniformly random index among the True slots of ``mask`` (K,)."""
@@ -323,8 +334,7 @@ class Runner:
         return self.counters.evaluations >= self.config.loop.budget
 
     def _keys(self) -> tuple[PRNGKey, ...]:
-        step_key = jax.random.fold_in(self.arrays.key, self.counters.evaluations)
-        return tuple(jax.random.split(step_key, 4))
+        return _step_keys(self.arrays.key, self.counters.evaluations)
 
     def _retrain(self, key: PRNGKey) -> None:
         self.arrays = self.arrays.replace(model_state=self._train(key))

@@ -64,6 +64,7 @@ from rfqd_jax.algorithms.loop import (
     log_row,
     record,
     rescore,
+    step_keys,
 )
 from rfqd_jax.algorithms.resets import needs_reset, reset_rule
 from rfqd_jax.config import Config, VariationConfig
@@ -115,8 +116,8 @@ def _uniform_choice(params: Array, mode: int) -> Choice:
 
 @jax.jit
 def _step_keys(keys: PRNGKey, evaluation: Array) -> PRNGKey:
-    """(S, 4) step keys: ``split(fold_in(key, evaluation), 4)`` per seed, as ``Runner._keys``."""
-    return jax.vmap(lambda k: jax.random.split(jax.random.fold_in(k, evaluation), 4))(keys)
+    """(S, 4) step keys: :func:`~rfqd_jax.algorithms.loop.step_keys` per seed, as ``Runner._keys``."""
+    return jax.vmap(step_keys, in_axes=(0, None))(keys, evaluation)
 
 
 @jax.jit

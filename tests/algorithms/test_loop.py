@@ -134,6 +134,21 @@ def test_the_bookkeeping_after_the_world_is_one_dispatch(tmp_path):
     assert _xla_runs(tmp_path) == (1, {"_record"})
 
 
+def test_a_warm_step_draws_its_keys_in_one_program(tmp_path):
+    """The step's four keys come from one jitted call; op by op they were three programs a step (``fold_in``, ``split``, ``unstack``)."""
+    runner = _runner("rf_qd", "loop.budget=30", "loop.random_init=20", "loop.retrain_every=10")
+    for _ in range(24):
+        runner.step()
+    jax.profiler.start_trace(str(tmp_path))
+    try:
+        runner.step()
+    finally:
+        jax.profiler.stop_trace()
+    _, functions = _xla_runs(tmp_path)
+    assert "_step_keys" in functions
+    assert not {f for f in functions if "threefry" in f or f == "unstack"}, functions
+
+
 def test_rf_qd_recovers_during_the_random_initialisation():
     """In a 0.4 m circle random gaits soon end near the border: RF-QD then recovers, DA-QD does not.
 
