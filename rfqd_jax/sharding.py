@@ -71,8 +71,14 @@ def replicated_sharding(mesh: Mesh) -> NamedSharding:
 
 
 def shard_leading(tree: Tree, mesh: Mesh) -> Tree:
-    """Every leaf (leading axis N, N a multiple of the mesh size) split on that axis over the mesh."""
-    return jax.device_put(tree, leading_sharding(mesh))
+    """Every leaf (leading axis N, N a multiple of the mesh size) split on that axis over the mesh.
+
+    Leaves with no elements (MJX data has several, e.g. (S, 0, 3)) are replicated: XLA returns
+    them replicated whatever their input placement, and a jitted function fed its own output
+    would otherwise compile a second time for the changed placement.
+    """
+    split, whole = leading_sharding(mesh), replicated_sharding(mesh)
+    return jax.tree_util.tree_map(lambda x: jax.device_put(x, whole if np.size(x) == 0 else split), tree)
 
 
 def replicate(tree: Tree, mesh: Mesh) -> Tree:

@@ -1,23 +1,25 @@
-"""What the tests share: genotypes with known behaviour, a count of JAX traces."""
+"""What the tests share: genotypes with known behaviour, a count of JAX traces and compilations."""
 
 import jax
 import numpy as np
 
-_TRACES = {"count": 0}
+_COMPILES = {"count": 0}
+_EVENTS = ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/backend_compile_duration")
 
 
-def _count_traces(event: str, duration: float, **kwargs: object) -> None:
-    if event == "/jax/core/compile/jaxpr_trace_duration":
-        _TRACES["count"] += 1
+def _count_compiles(event: str, duration: float, **kwargs: object) -> None:
+    if event in _EVENTS:
+        _COMPILES["count"] += 1
 
 
-jax.monitoring.register_event_duration_secs_listener(_count_traces)
+jax.monitoring.register_event_duration_secs_listener(_count_compiles)
 
 
-def trace_count() -> int:
-    """jaxpr traces of this process so far (every compilation starts with one): equal before and
-    after a stretch of code means nothing was (re)compiled in it."""
-    return _TRACES["count"]
+def compile_count() -> int:
+    """jaxpr traces and XLA compilations (persistent-cache hits included) of this process so far:
+    equal before and after a stretch of code means nothing was traced or compiled in it. Both
+    are counted: a function traced once still compiles again for arguments placed differently."""
+    return _COMPILES["count"]
 
 
 def tripod_params(pitch_shift: float = 0.25, amplitude: float = 1.0) -> np.ndarray:

@@ -23,7 +23,7 @@ from rfqd_jax.model.training import init_model_state
 from rfqd_jax.qd.repertoire import add
 from rfqd_jax.sharding import AXIS, batch_sharding, make_mesh, process_seeds, shard_leading
 from rfqd_jax.state import STATE_DIM
-from tests.helpers import trace_count
+from tests.helpers import compile_count
 from tests.test_checkpoint import TINY
 
 SEEDS = [0, 1, 2, 3]
@@ -132,9 +132,9 @@ def check_batched_rf_qd() -> None:
     extra = ("arena.beta=0.1", "loop.retrain_every=3")
     _, expected = _batched(1, 18, *extra)
     runner, rows = _batched(4, 12, *extra)
-    before, refills, retrains = trace_count(), sum(c.refills for c in runner.counters), runner.counters[0].retrains
+    before, refills, retrains = compile_count(), sum(c.refills for c in runner.counters), runner.counters[0].retrains
     rows += [runner.step() for _ in range(6)]
-    assert trace_count() == before, "recompiled after warm-up"
+    assert compile_count() == before, "recompiled after warm-up"
     assert runner.counters[0].retrains > retrains and sum(c.refills for c in runner.counters) > refills
     _assert_sharded_runner(runner)
     for evaluation, (got, want) in enumerate(zip(rows, expected)):
@@ -149,7 +149,7 @@ def check_batched_rf_qd() -> None:
 
 
 def check_batched_mjx() -> None:
-    """Vanilla-QD on MJX: the per-seed data and model split over 4 devices run the behaviours.
+    """Vanilla-QD on MJX: the per-seed data and model split over 4 devices run the behaviours, compiled once.
 
     Only placement, running and modes are asserted, not equality with one device: the
     behaviours are as close as differently rounded MJX programs allow, and seed 3's first
@@ -160,7 +160,11 @@ def check_batched_mjx() -> None:
     the C world itself ends on that branch for a 1e-5 change of the genotype's amplitudes.
     """
     extra = ("world.backend=mjx", "arena.kind=room", "arena.num_columns=1", "loop.algorithm=vanilla_qd", "loop.random_init=2")
-    runner, rows = _batched(4, 3, *extra)
+    runner, rows = _batched(4, 1, *extra)
+    before = compile_count()
+    rows.append(runner.step())  # the world fed its own output data compiles nothing new
+    assert compile_count() == before, "the world compiled again for its output's placement"
+    rows.append(runner.step())
     _assert_split(runner.world.data.qpos, 4)
     _assert_sharded_runner(runner)
     assert [[r["mode"] for r in rs] for rs in rows] == [["random"] * 4] * 2 + [["variation"] * 4]

@@ -81,11 +81,17 @@ def execute_behaviour(
 
 
 class _MjxBackend:
-    """Holds the device model and the jitted (single and vmapped) behaviour functions."""
+    """Holds the device model and the jitted (single and vmapped) behaviour functions.
+
+    Everything the behaviour functions take is committed to one device (:meth:`put`): jit
+    compiles again for an argument that is merely uncommitted (a fresh ``jnp`` array, a reset,
+    a restored state), and an MJX behaviour takes tens of seconds to compile.
+    """
 
     def __init__(self, scene: Scene, world: WorldConfig, controller: ControllerConfig) -> None:
         self.mj_model = scene.model
-        self.model = mjx.put_model(scene.model)
+        self.placement = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+        self.model = self.put(mjx.put_model(scene.model))
         fn = partial(
             execute_behaviour,
             obstacles=scene.obstacle_geoms,
@@ -96,12 +102,20 @@ class _MjxBackend:
         self.execute = jax.jit(fn)
         self.execute_batch = jax.jit(jax.vmap(fn, in_axes=(None, 0, 0)))
 
+    def put(self, tree: Any) -> Any:
+        """``tree`` committed to the backend's device."""
+        return jax.device_put(tree, self.placement)
+
+    def params(self, params: Params) -> Array:
+        """Genotypes as committed float32 (..., 36)."""
+        return self.put(jnp.asarray(params, jnp.float32))
+
     def reset_data(self) -> mjx.Data:
         """Data at the model's initial pose (origin, at rest), time kept float32."""
         d = mujoco.MjData(self.mj_model)
         mujoco.mj_forward(self.mj_model, d)
         data = mjx.put_data(self.mj_model, d)
-        return data.replace(time=jnp.asarray(data.time, jnp.float32))
+        return self.put(data.replace(time=jnp.asarray(data.time, jnp.float32)))
 
 
 class MjxWorld:
@@ -122,7 +136,7 @@ class MjxWorld:
 
     def execute(self, params: Params) -> BehaviourResult:
         """Settle at the neutral stance, then run the gait of ``params`` (36,)."""
-        self._data, result = self._backend.execute(self._backend.model, self._data, jnp.asarray(params, jnp.float32))
+        self._data, result = self._backend.execute(self._backend.model, self._data, self._backend.params(params))
         return result
 
     def get_state(self) -> dict[str, Any]:
@@ -131,7 +145,7 @@ class MjxWorld:
 
     def set_state(self, saved: dict[str, Any]) -> None:
         """Restore :meth:`get_state`."""
-        self._data = jax.tree_util.tree_map(jnp.asarray, saved["mjx_data"])
+        self._data = self._backend.put(jax.tree_util.tree_map(np.asarray, saved["mjx_data"]))
 
 
 class MjxBatchWorld:
@@ -147,7 +161,7 @@ class MjxBatchWorld:
 
     def execute_batch(self, data: mjx.Data, params: Params) -> tuple[mjx.Data, BehaviourResult]:
         """Run one behaviour per robot: ``data`` batched (B, ...), ``params`` (B, 36)."""
-        return self._backend.execute_batch(self._backend.model, data, jnp.asarray(params, jnp.float32))
+        return self._backend.execute_batch(self._backend.model, self._backend.put(data), self._backend.params(params))
 
     def evaluate_from_reset(self, params: Params) -> BehaviourResult:
         """Each of ``params`` (B, 36) executed from the reset pose (classic episodic QD)."""

@@ -135,6 +135,7 @@ class MjxSeedWorlds:
             controller=controller,
         )
         self._execute = jax.jit(jax.vmap(behaviour, in_axes=(model_axes, 0, 0)))
+        self._params_placement = self._reset_data.qpos.sharding
 
     def poses(self) -> Array:
         """(S, 3) world poses of the torsos."""
@@ -142,7 +143,8 @@ class MjxSeedWorlds:
 
     def execute(self, params: Array) -> BehaviourResult:
         """One vmapped behaviour per seed from its current data; ``params`` (S, 36)."""
-        self.data, result = self._execute(self._model, self.data, jnp.asarray(params, jnp.float32))
+        params = jax.device_put(jnp.asarray(params, jnp.float32), self._params_placement)  # committed, as the data
+        self.data, result = self._execute(self._model, self.data, params)
         return result
 
     def reset(self, mask: np.ndarray) -> None:

@@ -9,7 +9,7 @@ import pytest
 from rfqd_jax.algorithms.loop import Runner
 from rfqd_jax.algorithms.resets import ResetRule, needs_reset, reset_rule
 from rfqd_jax.config import load_config
-from tests.helpers import trace_count
+from tests.helpers import compile_count
 from tests.qd import count_compiles
 
 SMALL = [
@@ -56,13 +56,13 @@ def test_no_recompilation_inside_the_loop():
     runner = _runner("rf_qd", "loop.budget=60", "loop.random_init=20", "loop.retrain_every=10")
     for _ in range(32):  # warm-up: random steps, a first training, a refill, selections, a retrain
         runner.step()
-    before = trace_count()
+    before = compile_count()
     refills, retrains = runner.counters.refills, runner.counters.retrains
     for _ in range(22):
         runner.step()
     assert runner.counters.retrains > retrains  # the window holds retraining ...
     assert runner.counters.refills > refills  # ... and refilling by imagination
-    assert trace_count() == before
+    assert compile_count() == before
 
 
 def test_the_first_recovery_compiles_one_function():
@@ -125,12 +125,12 @@ def test_the_bookkeeping_after_the_world_is_one_dispatch(tmp_path):
         return result
 
     runner.world.execute = execute_then_trace
-    before = trace_count()
+    before = compile_count()
     try:
         row = runner.step()
     finally:
         jax.profiler.stop_trace()
-    assert row["mode"] == "candidate" and trace_count() == before
+    assert row["mode"] == "candidate" and compile_count() == before
     assert _xla_runs(tmp_path) == (1, {"_record"})
 
 

@@ -20,7 +20,7 @@ from rfqd_jax.config import ArenaConfig, Config, ControllerConfig, ModelConfig, 
 from rfqd_jax.model.replay_buffer import init_buffer
 from rfqd_jax.model.training import init_model_state, train
 from rfqd_jax.world.scene import build_scene
-from tests.helpers import trace_count, tripod_params
+from tests.helpers import compile_count, tripod_params
 from tests.test_checkpoint import TINY
 
 SEEDS = [0, 1]
@@ -105,14 +105,14 @@ def test_no_recompilation_after_warm_up():
     runner = BatchedRunner(_config("rf_qd"), SEEDS)
     for _ in range(16):  # random steps, a first training, refills, selections, a retrain
         runner.step()
-    before = trace_count()
+    before = compile_count()
     refills = sum(c.refills for c in runner.counters)
     retrains = runner.counters[0].retrains
     for _ in range(EVALUATIONS - 16):
         runner.step()
     assert runner.counters[0].retrains > retrains  # the window holds retraining ...
     assert sum(c.refills for c in runner.counters) > refills  # ... and a refill
-    assert trace_count() == before
+    assert compile_count() == before
 
 
 def _synthetic_buffer(num: int, first_index: int, seed: int, learnable: bool):
