@@ -10,7 +10,7 @@ from rfqd_jax.config import ArenaConfig, ControllerConfig, WorldConfig
 from rfqd_jax.world.mjx_world import MjxBatchWorld
 from rfqd_jax.world.mujoco_world import MujocoWorld
 from rfqd_jax.world.scene import build_scene
-from tests.helpers import still_params, tripod_params
+from tests.helpers import compile_count, still_params, tripod_params
 
 # Measured on this CPU (2026-12-13): C vs MJX descriptors differ by ~1 mm (max 1.1 mm over 8 gaits).
 BACKEND_TOLERANCE_M = 0.01
@@ -107,6 +107,10 @@ def test_mjx_batch_matches_c_and_flags_nan_and_collisions():
         c = c_world.execute(jnp.asarray(params[i]))
         assert bool(c.collided) == bool(result.collided[i])
         np.testing.assert_allclose(np.asarray(c.descriptor), np.asarray(result.descriptor[i]), atol=BACKEND_TOLERANCE_M)
+    committed = jax.device_put(jnp.asarray(params), jax.devices()[0])  # as a jitted selection's output is
+    before = compile_count()
+    jax.block_until_ready(batch.execute_batch(data, committed))  # its own output data and committed genotypes
+    assert compile_count() == before, "the behaviour compiled again for committed arguments"
 
 
 def test_room_walls_face_inwards():
