@@ -185,15 +185,15 @@ class RunCheckpoints:
                 )
             arrays = tree["arrays"]
             buffer = _refill(arrays.buffer, runner.arrays.buffer, runner.config.model.model_step)
-            runner.arrays = jax.tree_util.tree_map(jax.numpy.asarray, arrays.replace(buffer=buffer)).replace(
+            arrays = jax.tree_util.tree_map(jax.numpy.asarray, arrays.replace(buffer=buffer)).replace(
                 key=jax.random.wrap_key_data(jax.numpy.asarray(arrays.key))
             )
             runner.world.set_state(tree["world"])
             if isinstance(runner, BatchedRunner):
-                if runner.mesh is not None:
-                    runner.arrays = shard_leading(runner.arrays, runner.mesh)
+                runner.arrays = arrays if runner.mesh is None else shard_leading(arrays, runner.mesh)
                 runner.counters = [Counters(**c) for c in python["counters"]]
             else:
+                runner.arrays = runner.place(arrays)
                 runner.counters = Counters(**python["counters"])
             return Restored(evaluation=step, skipped=skipped)
         raise CheckpointError("no intact checkpoint to resume from" + (f" (damaged: {skipped})" if skipped else ""))

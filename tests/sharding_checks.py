@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from rfqd_jax.algorithms import loop
 from rfqd_jax.algorithms.imagined_qd import ImaginationSetup, imagined_repertoire, predict
 from rfqd_jax.algorithms.loop import Runner, init_arrays
 from rfqd_jax.algorithms.replications import BatchedRunner
@@ -169,6 +170,23 @@ def check_batched_mjx() -> None:
     _assert_sharded_runner(runner)
     assert [[r["mode"] for r in rs] for rs in rows] == [["random"] * 4] * 2 + [["variation"] * 4]
     assert all(math.isfinite(r["x"]) for rs in rows for r in rs)
+
+
+def check_sequential_mjx() -> None:
+    """RF-QD on MJX, one robot, its imagination split over 4 devices: each step's bookkeeping compiles once.
+
+    The MJX world returns arrays committed to its device. Before the runner placed its own
+    arrays alike (``Runner.place``), the first refill met them beside the mesh-split
+    imagination and stopped ("incompatible devices"); on one device ``loop._record``
+    compiled three times (fresh arrays, committed ones, the first candidate's).
+    """
+    runner = Runner(_config("world.backend=mjx", "arena.beta=0.1", "parallel.devices=4"))
+    rows = [runner.step() for _ in range(10)]
+    modes = [r["mode"] for r in rows]
+    assert modes[:9] == ["random"] * 8 + ["candidate"] and runner.counters.refills >= 1
+    assert loop._record._cache_size() == 1
+    assert runner.arrays.real.genotypes.sharding.is_fully_replicated
+    assert all(math.isfinite(r["x"]) for r in rows)
 
 
 def check_distributed(out: str) -> None:

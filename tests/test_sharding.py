@@ -70,6 +70,10 @@ def test_batched_rf_qd_on_four_devices_equals_one_device_without_recompiling():
     _check("batched_rf_qd", timeout=600)
 
 
+def test_sequential_mjx_run_with_imagination_over_four_devices_compiles_its_step_once():
+    _check("sequential_mjx", timeout=300)
+
+
 @pytest.mark.slow
 def test_batched_mjx_runs_split_over_four_devices():
     _check("batched_mjx", timeout=600)

@@ -57,7 +57,7 @@ from rfqd_jax.qd.repertoire import AddStatus, Repertoire, add, is_filled, repert
 from rfqd_jax.seed_axis import tree_where
 from rfqd_jax.selection.policy import SelectionParams
 from rfqd_jax.selection.recovery import recover
-from rfqd_jax.sharding import batch_sharding
+from rfqd_jax.sharding import batch_sharding, mesh_from_config, run_placement
 from rfqd_jax.state import STATE_DIM
 from rfqd_jax.types import Array, PRNGKey
 from rfqd_jax.world import World, make_world
@@ -319,12 +319,13 @@ class Runner:
         if config.parallel.distributed:
             raise ConfigError("parallel.distributed: one run does not span hosts (BatchedRunner's seeds do); allowed: false")
         self.config = config
-        self.arena = arenas.build_arena(config.arena, config.seed)
+        self.placement = run_placement(mesh_from_config(config.parallel))
+        self.arena = self.place(arenas.build_arena(config.arena, config.seed))
         self.world = world if world is not None else make_world(config, columns=arenas.columns(self.arena))
         self.setup = ImaginationSetup.from_config(config, batch_sharding(config.parallel))
         self.selection = SelectionParams.from_config(config.selection, config.arena.beta)
         self.reset_rule = reset_rule(config.loop.algorithm, config.arena.kind)
-        self.arrays = init_arrays(config)
+        self.arrays = self.place(init_arrays(config))
         self.counters = Counters()
         self.last_train_report: Any = None
 
@@ -332,6 +333,11 @@ class Runner:
     def done(self) -> bool:
         """The evaluation budget is spent."""
         return self.counters.evaluations >= self.config.loop.budget
+
+    def place(self, tree: Any) -> Any:
+        """``tree`` on the run's devices (:func:`~rfqd_jax.sharding.run_placement`): every array the
+        jitted steps take is placed alike, so each compiles once, whatever the world returns."""
+        return jax.device_put(tree, self.placement)
 
     def _keys(self) -> tuple[PRNGKey, ...]:
         return _step_keys(self.arrays.key, self.counters.evaluations)
@@ -404,9 +410,10 @@ class Runner:
         """Execute one behaviour in the world and update everything; returns the log row."""
         cfg = self.config
         keys = self._keys()
-        pose = self.world.pose
+        pose = self.place(self.world.pose)
         params, disagreement, mode, archivable = self._choose(pose, keys)
-        result = self.world.execute(params)
+        params, disagreement = self.place((params, disagreement))
+        result = self.place(self.world.execute(params))
         ledger, out = _record(
             Ledger.of(self.arrays), params, result, disagreement, archivable, self.arena, cfg.model.model_step
         )

@@ -90,12 +90,12 @@ def test_retraining_compiles_nothing_after_the_first_whether_candidates_wait_or_
     for _ in range(6):  # the sixth ends the random initialisation with the first retraining
         runner.step()
     assert runner.counters.retrains == 1 and not np.asarray(runner.arrays.candidates.mask).any()
-    key = jax.random.key(0)
-    runner._refill(key)
+    keys = runner._keys()  # placed as the runner's arrays, as in a step
+    runner._refill(keys[1])
     waiting = np.asarray(runner.arrays.candidates.mask)
     assert waiting.any()
     with count_compiles() as compiles:
-        runner._retrain(key)
+        runner._retrain(keys[2])
         assert compiles() == 0
     rescored = runner.arrays.candidates
     assert (np.asarray(rescored.mask) <= waiting).all() and runner.counters.retrains == 2
