@@ -81,17 +81,6 @@ def shard_leading(tree: Tree, mesh: Mesh) -> Tree:
     return jax.tree_util.tree_map(lambda x: jax.device_put(x, whole if np.size(x) == 0 else split), tree)
 
 
-def run_placement(mesh: Mesh | None) -> jax.sharding.Sharding:
-    """Where a run's arrays without a seed axis live: a copy on every device of ``mesh`` (its
-    imagination splits the candidate batch over them), else the first local device.
-
-    Committed on purpose: jit compiles again for an argument that is merely uncommitted (fresh
-    arrays at the start, restored ones), and a committed array (an MJX world's output) meeting
-    arrays of other devices in one jitted call is an error.
-    """
-    return jax.sharding.SingleDeviceSharding(jax.local_devices()[0]) if mesh is None else replicated_sharding(mesh)
-
-
 def replicate(tree: Tree, mesh: Mesh) -> Tree:
     """Every leaf copied to every device of the mesh."""
     return jax.device_put(tree, replicated_sharding(mesh))

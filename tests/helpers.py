@@ -1,5 +1,8 @@
 """What the tests share: genotypes with known behaviour, a count of JAX traces and compilations."""
 
+import contextlib
+from collections.abc import Callable, Iterator
+
 import jax
 import numpy as np
 
@@ -20,6 +23,13 @@ def compile_count() -> int:
     equal before and after a stretch of code means nothing was traced or compiled in it. Both
     are counted: a function traced once still compiles again for arguments placed differently."""
     return _COMPILES["count"]
+
+
+@contextlib.contextmanager
+def count_compiles() -> Iterator[Callable[[], int]]:
+    """:func:`compile_count` inside the block: yields a function returning the traces and compilations so far."""
+    start = compile_count()
+    yield lambda: compile_count() - start
 
 
 def tripod_params(pitch_shift: float = 0.25, amplitude: float = 1.0) -> np.ndarray:

@@ -185,7 +185,7 @@ def check_sequential_mjx() -> None:
     modes = [r["mode"] for r in rows]
     assert modes[:9] == ["random"] * 8 + ["candidate"] and runner.counters.refills >= 1
     assert loop._record._cache_size() == 1
-    assert runner.arrays.real.genotypes.sharding.is_fully_replicated
+    assert runner.arrays.real.genotypes.sharding == runner.placement
     assert all(math.isfinite(r["x"]) for r in rows)
 
 

@@ -57,7 +57,7 @@ from rfqd_jax.qd.repertoire import AddStatus, Repertoire, add, is_filled, repert
 from rfqd_jax.seed_axis import tree_where
 from rfqd_jax.selection.policy import SelectionParams
 from rfqd_jax.selection.recovery import recover
-from rfqd_jax.sharding import batch_sharding, mesh_from_config, run_placement
+from rfqd_jax.sharding import batch_sharding, mesh_from_config, replicate
 from rfqd_jax.state import STATE_DIM
 from rfqd_jax.types import Array, PRNGKey
 from rfqd_jax.world import World, make_world
@@ -319,7 +319,8 @@ class Runner:
         if config.parallel.distributed:
             raise ConfigError("parallel.distributed: one run does not span hosts (BatchedRunner's seeds do); allowed: false")
         self.config = config
-        self.placement = run_placement(mesh_from_config(config.parallel))
+        self.mesh = mesh_from_config(config.parallel)
+        self.placement = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
         self.arena = self.place(arenas.build_arena(config.arena, config.seed))
         self.world = world if world is not None else make_world(config, columns=arenas.columns(self.arena))
         self.setup = ImaginationSetup.from_config(config, batch_sharding(config.parallel))
@@ -335,8 +336,12 @@ class Runner:
         return self.counters.evaluations >= self.config.loop.budget
 
     def place(self, tree: Any) -> Any:
-        """``tree`` on the run's devices (:func:`~rfqd_jax.sharding.run_placement`): every array the
-        jitted steps take is placed alike, so each compiles once, whatever the world returns."""
+        """``tree`` committed to the run's device, the first of the mesh if there is one.
+
+        Every array the jitted steps take is placed so, whatever the world returns: jit compiles
+        again for an argument that is merely uncommitted (fresh arrays, restored ones), and an
+        MJX world's outputs are committed. Only the imagination runs on the mesh (:meth:`_refill`).
+        """
         return jax.device_put(tree, self.placement)
 
     def _keys(self) -> tuple[PRNGKey, ...]:
@@ -352,10 +357,13 @@ class Runner:
         return model_state
 
     def _refill(self, key: PRNGKey) -> None:
-        imagined, _, generations = imagined_repertoire(
-            key, self.arrays.real, self.arrays.model_state, self.arrays.start_state, self.setup
-        )
-        cand = candidates_from_imagination(imagined, self.arrays.real, self.config.imagination.candidate_capacity)
+        """New candidates by imagination; on a mesh its inputs are copied to every device for the
+        split batch, and the imagined archive is gathered back to the run's device."""
+        inputs = (key, self.arrays.real, self.arrays.model_state, self.arrays.start_state)
+        if self.mesh is not None:
+            inputs = replicate(inputs, self.mesh)
+        imagined, _, generations = imagined_repertoire(*inputs, self.setup)
+        cand = candidates_from_imagination(self.place(imagined), self.arrays.real, self.config.imagination.candidate_capacity)
         self.arrays = self.arrays.replace(candidates=cand)
         self.counters.refills += 1
         self.counters.imagined_generations += int(generations)

@@ -9,8 +9,7 @@ import pytest
 from rfqd_jax.algorithms.loop import Runner
 from rfqd_jax.algorithms.resets import ResetRule, needs_reset, reset_rule
 from rfqd_jax.config import load_config
-from tests.helpers import compile_count
-from tests.qd import count_compiles
+from tests.helpers import compile_count, count_compiles
 
 SMALL = [
     "model.hidden_sizes=[32, 32]",
@@ -73,9 +72,9 @@ def test_the_first_recovery_compiles_one_function():
     pose = runner.world.pose
     with count_compiles() as compiles:
         first, _, mode, archivable = runner._recovery(pose)
-        assert compiles() <= 1
+        assert compiles() <= 2  # one trace, one compilation
         second = runner._recovery(pose)[0]
-        assert compiles() <= 1
+        assert compiles() <= 2
     assert mode == "recovery" and not archivable and runner.counters.recovery_steps == 2
     np.testing.assert_array_equal(np.asarray(first), np.asarray(second))
 

@@ -25,7 +25,7 @@ from rfqd_jax.qd import (
     tell,
 )
 
-from . import count_compiles
+from tests.helpers import count_compiles
 
 pytestmark = pytest.mark.xdist_group("map_elites")  # its module fixture is built once, on one worker
 

@@ -24,7 +24,7 @@ from rfqd_jax.qd import (
     sample_parents,
 )
 
-from . import count_compiles
+from tests.helpers import count_compiles
 
 NEW, IMPROVED, NOT = int(AddStatus.NEW), int(AddStatus.IMPROVED), int(AddStatus.NOT_ADDED)
 
