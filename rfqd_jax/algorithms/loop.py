@@ -327,6 +327,7 @@ class Runner:
         self.selection = SelectionParams.from_config(config.selection, config.arena.beta)
         self.reset_rule = reset_rule(config.loop.algorithm, config.arena.kind)
         self.arrays = self.place(init_arrays(config))
+        self._not_imagined = self.place(jnp.zeros(()))  # the disagreement logged for moves not imagined
         self.counters = Counters()
         self.last_train_report: Any = None
 
@@ -338,9 +339,10 @@ class Runner:
     def place(self, tree: Any) -> Any:
         """``tree`` committed to the run's device, the first of the mesh if there is one.
 
-        Every array the jitted steps take is placed so, whatever the world returns: jit compiles
-        again for an argument that is merely uncommitted (fresh arrays, restored ones), and an
-        MJX world's outputs are committed. Only the imagination runs on the mesh (:meth:`_refill`).
+        The run's own arrays are placed so (at the start and on resume): jit compiles again for
+        an argument that is merely uncommitted (fresh arrays, restored ones), and an MJX world's
+        outputs are committed to that device. The C world's outputs stay uncommitted host
+        arrays that jit moves as it needs. Only the imagination runs on the mesh (:meth:`_refill`).
         """
         return jax.device_put(tree, self.placement)
 
@@ -371,11 +373,11 @@ class Runner:
     def _recovery(self, pose: Array) -> tuple[Array, Array, str, bool]:
         """Greedy recovery over the real archive: the entry projected to end safest."""
         self.counters.recovery_steps += 1
-        return _recovery_genotype(pose, self.arrays.real, self.arena), jnp.zeros(()), "recovery", False
+        return _recovery_genotype(pose, self.arrays.real, self.arena), self._not_imagined, "recovery", False
 
     def _random(self, key: PRNGKey) -> tuple[Array, Array, str, bool]:
         """A uniformly random genotype (36,): the random initialisation."""
-        return jax.random.uniform(key, (NUM_PARAMS,)), jnp.zeros(()), "random", True
+        return jax.random.uniform(key, (NUM_PARAMS,)), self._not_imagined, "random", True
 
     def _choose(self, pose: Array, keys: tuple[PRNGKey, ...]) -> tuple[Array, Array, str, bool]:
         """Genotype (36,), its predicted disagreement, the mode, and whether it may be archived."""
@@ -385,7 +387,7 @@ class Runner:
         if initialising and algorithm != "rf_qd":
             return self._random(keys[0])
         if algorithm == "vanilla_qd":
-            return ask(keys[0], self.arrays.real, cfg.variation)[0], jnp.zeros(()), "variation", True
+            return ask(keys[0], self.arrays.real, cfg.variation)[0], self._not_imagined, "variation", True
         a = self.arrays
         now = jax.device_get(_selection_inputs(self.arena, pose, a.last_collided, a.candidates.mask, a.real))
         unsafe = not float(now["distance"]) > cfg.arena.beta or bool(now["collided"])
@@ -400,7 +402,7 @@ class Runner:
         cand = self.arrays.candidates
         if not any_candidate:
             self.counters.empty_imagination += 1
-            return ask(keys[0], self.arrays.real, cfg.variation)[0], jnp.zeros(()), "variation", True
+            return ask(keys[0], self.arrays.real, cfg.variation)[0], self._not_imagined, "variation", True
         if algorithm == "rf_qd":
             chosen, cand, params, disagreement = choose(
                 pose, cand, self.arrays.real, self.arena, self.selection, cfg.repertoire.novelty_k
@@ -418,10 +420,9 @@ class Runner:
         """Execute one behaviour in the world and update everything; returns the log row."""
         cfg = self.config
         keys = self._keys()
-        pose = self.place(self.world.pose)
+        pose = self.world.pose
         params, disagreement, mode, archivable = self._choose(pose, keys)
-        params, disagreement = self.place((params, disagreement))
-        result = self.place(self.world.execute(params))
+        result = self.world.execute(params)
         ledger, out = _record(
             Ledger.of(self.arrays), params, result, disagreement, archivable, self.arena, cfg.model.model_step
         )
