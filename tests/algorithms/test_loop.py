@@ -72,9 +72,10 @@ def test_the_first_recovery_compiles_one_function():
     pose = runner.world.pose
     with count_compiles() as compiles:
         first, _, mode, archivable = runner._recovery(pose)
-        assert compiles() <= 2  # one trace, one compilation
+        first_cost = compiles()
         second = runner._recovery(pose)[0]
-        assert compiles() <= 2
+        assert compiles() == first_cost
+    assert first_cost <= 2  # one function: one trace, one compilation
     assert mode == "recovery" and not archivable and runner.counters.recovery_steps == 2
     np.testing.assert_array_equal(np.asarray(first), np.asarray(second))
 
