@@ -29,7 +29,6 @@ from rfqd_jax.algorithms.loop import LoopArrays, Runner
 from rfqd_jax.algorithms.replications import BatchedRunner
 from rfqd_jax.config import config_to_dict
 from rfqd_jax.model.replay_buffer import ReplayBuffer, init_buffer
-from rfqd_jax.sharding import shard_leading
 
 
 class CheckpointError(RuntimeError):
@@ -189,11 +188,10 @@ class RunCheckpoints:
                 key=jax.random.wrap_key_data(jax.numpy.asarray(arrays.key))
             )
             runner.world.set_state(tree["world"])
+            runner.arrays = runner.place(arrays)
             if isinstance(runner, BatchedRunner):
-                runner.arrays = arrays if runner.mesh is None else shard_leading(arrays, runner.mesh)
                 runner.counters = [Counters(**c) for c in python["counters"]]
             else:
-                runner.arrays = runner.place(arrays)
                 runner.counters = Counters(**python["counters"])
             return Restored(evaluation=step, skipped=skipped)
         raise CheckpointError("no intact checkpoint to resume from" + (f" (damaged: {skipped})" if skipped else ""))

@@ -81,6 +81,11 @@ def shard_leading(tree: Tree, mesh: Mesh) -> Tree:
     return jax.tree_util.tree_map(lambda x: jax.device_put(x, whole if np.size(x) == 0 else split), tree)
 
 
+def first_device() -> jax.sharding.SingleDeviceSharding:
+    """This process's first device, where one run (or one MJX world) keeps its committed arrays."""
+    return jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+
+
 def replicate(tree: Tree, mesh: Mesh) -> Tree:
     """Every leaf copied to every device of the mesh."""
     return jax.device_put(tree, replicated_sharding(mesh))

@@ -276,10 +276,13 @@ class BatchedRunner:
         self.selection = SelectionParams.from_config(config.selection, config.arena.beta)
         self.reset_rule = reset_rule(config.loop.algorithm, config.arena.kind)
         self.arrays = stack_trees([init_arrays(c) for c in configs])
-        if self.mesh is not None:
-            self.arena, self.arrays = shard_leading((self.arena, self.arrays), self.mesh)
+        self.arena, self.arrays = self.place((self.arena, self.arrays))
         self.counters = [Counters() for _ in seeds]
         self.last_train_reports: list[TrainReport] = []
+
+    def place(self, tree: Any) -> Any:
+        """``tree`` (leading seed axis) split over the mesh, or left as it is on one device."""
+        return tree if self.mesh is None else shard_leading(tree, self.mesh)
 
     @property
     def evaluation(self) -> int:

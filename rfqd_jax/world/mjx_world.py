@@ -19,6 +19,7 @@ from mujoco import mjx
 
 from rfqd_jax.config import ControllerConfig, WorldConfig
 from rfqd_jax.controller import target_trajectory
+from rfqd_jax.sharding import first_device
 from rfqd_jax.state import pose_from_qpos
 from rfqd_jax.types import Array, Params
 from rfqd_jax.world.base import BehaviourResult
@@ -90,7 +91,7 @@ class _MjxBackend:
 
     def __init__(self, scene: Scene, world: WorldConfig, controller: ControllerConfig) -> None:
         self.mj_model = scene.model
-        self.placement = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+        self.placement = first_device()
         self.model = self.put(mjx.put_model(scene.model))
         fn = partial(
             execute_behaviour,
