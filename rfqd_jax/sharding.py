@@ -54,12 +54,6 @@ def mesh_from_config(parallel: ParallelConfig) -> Mesh | None:
     return make_mesh(parallel.devices)
 
 
-def batch_sharding(parallel: ParallelConfig) -> NamedSharding | None:
-    """The split of one run's imagined candidate batch over ``parallel.devices`` (None for one device)."""
-    mesh = mesh_from_config(parallel)
-    return None if mesh is None else leading_sharding(mesh)
-
-
 def leading_sharding(mesh: Mesh) -> NamedSharding:
     """Leading axis split over the mesh, other axes whole."""
     return NamedSharding(mesh, PartitionSpec(AXIS))

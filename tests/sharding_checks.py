@@ -19,10 +19,10 @@ from rfqd_jax.algorithms import loop
 from rfqd_jax.algorithms.imagined_qd import ImaginationSetup, imagined_repertoire, predict
 from rfqd_jax.algorithms.loop import Runner, init_arrays
 from rfqd_jax.algorithms.replications import BatchedRunner
-from rfqd_jax.config import Config, ConfigError, ParallelConfig, load_config
+from rfqd_jax.config import Config, ConfigError, load_config
 from rfqd_jax.model.training import init_model_state
 from rfqd_jax.qd.repertoire import add
-from rfqd_jax.sharding import AXIS, batch_sharding, make_mesh, process_seeds, shard_leading
+from rfqd_jax.sharding import AXIS, leading_sharding, make_mesh, mesh_from_config, process_seeds, shard_leading
 from rfqd_jax.state import STATE_DIM
 from tests.helpers import compile_count
 from tests.test_checkpoint import TINY
@@ -64,9 +64,8 @@ def check_imagination() -> None:
     model_state = init_model_state(jax.random.key(3), config.model)
     start = jnp.zeros(STATE_DIM).at[0].set(0.13).at[3].set(1.0)
     params = jax.random.uniform(jax.random.key(1), (64, 36))
-    plain, split = ImaginationSetup.from_config(config), ImaginationSetup.from_config(config, batch_sharding(config.parallel))
-    assert split.batch_sharding is None  # parallel.devices defaults to 1
-    split = ImaginationSetup.from_config(config, batch_sharding(ParallelConfig(devices=4)))
+    assert mesh_from_config(config.parallel) is None  # parallel.devices defaults to 1: nothing placed
+    plain, split = ImaginationSetup.from_config(config), ImaginationSetup.from_config(config, leading_sharding(mesh))
     expected = predict(model_state, params, start, plain)
     got = predict(model_state, shard_leading(params, mesh), start, plain)
     _assert_split(got.final_pose, 4)

@@ -57,7 +57,7 @@ from rfqd_jax.qd.repertoire import AddStatus, Repertoire, add, is_filled, repert
 from rfqd_jax.seed_axis import tree_where
 from rfqd_jax.selection.policy import SelectionParams
 from rfqd_jax.selection.recovery import recover
-from rfqd_jax.sharding import batch_sharding, first_device, mesh_from_config, replicate
+from rfqd_jax.sharding import first_device, leading_sharding, mesh_from_config, replicate
 from rfqd_jax.state import STATE_DIM
 from rfqd_jax.types import Array, PRNGKey
 from rfqd_jax.world import World, make_world
@@ -323,7 +323,7 @@ class Runner:
         self.placement = first_device()
         self.arena = self.place(arenas.build_arena(config.arena, config.seed))
         self.world = world if world is not None else make_world(config, columns=arenas.columns(self.arena))
-        self.setup = ImaginationSetup.from_config(config, batch_sharding(config.parallel))
+        self.setup = ImaginationSetup.from_config(config, None if self.mesh is None else leading_sharding(self.mesh))
         self.selection = SelectionParams.from_config(config.selection, config.arena.beta)
         self.reset_rule = reset_rule(config.loop.algorithm, config.arena.kind)
         self.arrays = self.place(init_arrays(config))
