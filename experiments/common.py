@@ -164,6 +164,13 @@ def curve(runs: Sequence[Path], key: str) -> tuple[np.ndarray, np.ndarray]:
     return ev, np.array([[row[key] for row in r[:length]] for r in rows], dtype=float)
 
 
+def median_band(ax: Any, ev: np.ndarray, values: np.ndarray, label: str | None = None, colour: str | None = None) -> None:
+    """Median of ``values`` (S, T) over seeds against ``ev`` (T,), with the inter-quartile range shaded (NaNs ignored)."""
+    q1, med, q3 = np.nanpercentile(values, [25, 50, 75], axis=0)
+    (line,) = ax.plot(ev, med, label=label, color=colour)
+    ax.fill_between(ev, q1, q3, color=line.get_color(), alpha=0.25)
+
+
 def mean_std(values: np.ndarray) -> str:
     """``mean +- std`` as the paper writes it."""
     return f"{values.mean():.1f} ± {values.std():.1f}"

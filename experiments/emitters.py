@@ -21,7 +21,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from common import CONFIGS, arguments, curve, final, mean_std, run_grid, write_table  # noqa: E402
+from common import CONFIGS, arguments, curve, final, mean_std, median_band, run_grid, write_table  # noqa: E402
 
 EMITTERS = ("iso_line_dd", "cma_max_disagreement", "cma_min_disagreement", "cma_random_direction")
 PRIORITIES = {"novelty": (0.0, 1.0), "high_disagreement": (1.0, 0.0), "low_disagreement": (-1.0, 0.0)}  # (disagreement, novelty)
@@ -66,9 +66,7 @@ def main() -> None:
                 colour = f"C{i}"
                 window = max(1, len(ev) // 50)
                 smooth = np.array([_moving_mean(r, r > 0, window) for r in dis])
-                q1, med, q3 = np.nanpercentile(smooth, [25, 50, 75], axis=0)
-                axes[0, j].plot(ev, med, color=colour, label=emitter)
-                axes[0, j].fill_between(ev, q1, q3, color=colour, alpha=0.2)
+                median_band(axes[0, j], ev, smooth, label=emitter, colour=colour)
                 axes[1, j].plot(ev, np.median(size, axis=0), color=colour)
                 axes[2, j].boxplot(rec, positions=[i], widths=0.6)
             axes[0, j].set_title(priority)

@@ -16,9 +16,8 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
 
-from common import CONFIGS, arguments, curve, final, mean_std, metrics, run_arena, run_grid, write_table  # noqa: E402
+from common import CONFIGS, arguments, curve, final, mean_std, median_band, metrics, run_arena, run_grid, write_table  # noqa: E402
 
 from rfqd_jax.plots import draw_trajectory  # noqa: E402
 
@@ -64,10 +63,7 @@ def main() -> None:
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     for alg, dirs in runs.items():
         for ax, key in zip(axes, ("qd_score", "coverage")):
-            ev, values = curve(dirs, key)
-            q1, med, q3 = np.percentile(values, [25, 50, 75], axis=0)
-            ax.plot(ev, med, label=LABEL[alg])
-            ax.fill_between(ev, q1, q3, alpha=0.25)
+            median_band(ax, *curve(dirs, key), label=LABEL[alg])
             ax.set_xlabel("real evaluations")
             ax.set_ylabel(key)
     axes[0].legend()

@@ -120,3 +120,32 @@ def test_a_larger_budget_extends_the_finished_runs_and_another_config_is_refused
     for log, before in zip(logs, first_ten):
         assert log.read_text().splitlines()[:11] == before  # header and evaluations 1-10 as they were
         assert [row["evaluation"] for row in csv.DictReader(log.open())] == [str(e) for e in range(1, 13)]
+
+
+@pytest.mark.slow
+def test_fallback_script_reuses_table1s_rf_qd_runs_and_runs_the_recovery_fallback(per_seed_sweep):
+    runs = per_seed_sweep / "runs" / "table1_t"
+    logs = sorted((runs / "rf_qd").rglob("metrics.csv"))
+    stamps = [p.stat().st_mtime_ns for p in logs]
+    cmd = [sys.executable, "fallback.py", "--budget", "10", "--seeds", "2", "--jobs", "2", "--runs", str(per_seed_sweep / "runs"),
+           "--results", str(per_seed_sweep / "results"), "--tag", "_t", *TINY]
+    proc = subprocess.run(cmd, cwd=EXPERIMENTS, capture_output=True, text=True, timeout=600, env=dict(os.environ))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert [p.stat().st_mtime_ns for p in logs] == stamps  # Table 1's RF-QD is the "safest" variant, not run again
+    assert "finished rf_qd_fallback_recovery seed 1" in proc.stdout and "finished rf_qd seed" not in proc.stdout
+    rows = list(csv.DictReader((per_seed_sweep / "results" / "fallback_t.csv").open()))
+    assert [(r["fallback"], r["seed"]) for r in rows] == [("safest", "0"), ("safest", "1"), ("recovery", "0"), ("recovery", "1")]
+    assert all(float(r["exits_after_fallback"]) <= float(r["steps_outside"]) for r in rows)
+    assert (per_seed_sweep / "results" / "fallback_t.png").stat().st_size > 10_000
+    assert "| recovery |" in (per_seed_sweep / "results" / "fallback_t.md").read_text()
+
+
+def test_exits_after_a_fallback_are_the_steps_outside_whose_selection_fell_back(monkeypatch, tmp_path):
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    from fallback import exits_after_fallback
+
+    # evaluations 2 and 4 fell back (the counter rises there); 2, 3 and 5 ended outside
+    (tmp_path / "metrics.csv").write_text(
+        "evaluation,fallbacks,end_distance\n1,0,0.5\n2,1,-0.1\n3,1,-0.2\n4,2,0.3\n5,2,0.0\n"
+    )
+    assert exits_after_fallback(tmp_path) == 1

@@ -1,0 +1,79 @@
+"""What RF-QD should do when no candidate passes the safety constraint (beyond the paper).
+
+The paper's Algorithm 1 takes the argmax over the safe candidates and is silent when there are
+none. ``selection.fallback = safest`` runs the candidate of highest predicted epsilon (Table 1's
+RF-QD); ``recovery`` runs the recovery policy instead. Both on Table 1's setting (circle r = 2 m,
+gradient-contextual constraint, novelty prioritisation).
+
+    python experiments/fallback.py                       # 10 seeds x 10,000 evaluations
+    python experiments/fallback.py --budget 500 --seeds 5 --tag _cpu500 model.hidden_sizes=[64,64] model.model_step=10
+
+The ``safest`` variant is Table 1's RF-QD run (``RUNS/table1{tag}/rf_qd``): with the same
+``--runs``, ``--tag`` and overrides as ``table1.py`` its finished runs are reused. Writes
+``results/fallback{tag}.csv``, ``.md`` and ``.png`` (steps outside and QD-score over evaluations).
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from common import CONFIGS, arguments, curve, final, mean_std, median_band, metrics, run_grid, write_table  # noqa: E402
+
+VARIANTS = {"rf_qd": "safest", "rf_qd_fallback_recovery": "recovery"}  # run directory -> selection.fallback
+KEYS = ("steps_outside", "resets", "recovery_steps", "fallbacks", "qd_score", "coverage")
+
+
+def exits_after_fallback(run_dir: Path) -> int:
+    """How many of the run's steps that ended outside the safe region were fallback selections."""
+    rows = metrics(run_dir)
+    fallbacks = np.array([0] + [row["fallbacks"] for row in rows])
+    outside = np.array([row["end_distance"] <= 0.0 for row in rows])
+    return int(np.sum(outside & (np.diff(fallbacks) > 0)))
+
+
+def main() -> None:
+    args = arguments(__doc__.split("\n\n")[0], default_budget=10_000)
+    variants = {name: ["loop.algorithm=rf_qd", f"selection.fallback={fb}"] for name, fb in VARIANTS.items()}
+    args.results.mkdir(parents=True, exist_ok=True)
+    runs = run_grid(CONFIGS / "table1.yaml", variants, args)
+    lines = [
+        f"Budget {args.budget} evaluations, {args.seeds} seeds; overrides: {' '.join(args.overrides) or 'none'}",
+        "",
+        "| fallback | steps outside | of them after a fallback | resets | recovery steps | fallbacks | QD-score | coverage (%) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    with open(args.results / f"fallback{args.tag}.csv", "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["fallback", "seed", *KEYS, "exits_after_fallback"])
+        for name, dirs in runs.items():
+            fb = VARIANTS[name]
+            cols = {k: final(dirs, k) for k in KEYS}
+            after = np.array([exits_after_fallback(d) for d in dirs], dtype=float)
+            for s in range(len(dirs)):
+                writer.writerow([fb, s, *(cols[k][s] for k in KEYS), after[s]])
+            lines.append(
+                f"| {fb} | {mean_std(cols['steps_outside'])} | {mean_std(after)} | {mean_std(cols['resets'])} "
+                f"| {mean_std(cols['recovery_steps'])} | {mean_std(cols['fallbacks'])} | {mean_std(cols['qd_score'])} "
+                f"| {mean_std(100 * cols['coverage'])} |"
+            )
+            for ax, key in zip(axes, ("steps_outside", "qd_score")):
+                median_band(ax, *curve(dirs, key), label=f"fallback = {fb}")
+                ax.set_xlabel("real evaluations")
+                ax.set_ylabel(key)
+    axes[0].legend()
+    fig.tight_layout()
+    fig.savefig(args.results / f"fallback{args.tag}.png", dpi=120)
+    plt.close(fig)
+    write_table(args, "fallback", lines)
+
+
+if __name__ == "__main__":
+    main()
