@@ -38,14 +38,17 @@ def arguments(description: str, default_budget: int) -> argparse.Namespace:
     return parser.parse_args()
 
 
-def finished(run_dir: Path, budget: int) -> bool:
-    """Whether the run in ``run_dir`` has logged all ``budget`` evaluations (a stopped run has not)."""
+def logged(run_dir: Path) -> int:
+    """The last evaluation in the run's log (0 for none)."""
     from rfqd_jax.run_log import read_metrics
 
-    if not (run_dir / "archive.npz").exists():
-        return False
-    rows = read_metrics(run_dir)
-    return bool(rows) and rows[-1]["evaluation"] >= budget
+    rows = read_metrics(run_dir) if (run_dir / "metrics.csv").exists() else []
+    return rows[-1]["evaluation"] if rows else 0
+
+
+def finished(run_dir: Path, budget: int) -> bool:
+    """Whether the run in ``run_dir`` has logged all ``budget`` evaluations (a stopped run has not)."""
+    return (run_dir / "archive.npz").exists() and logged(run_dir) >= budget
 
 
 def _run_one(config_path: str, overrides: list[str], run_dir: str) -> str:
@@ -135,11 +138,16 @@ def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namesp
     return dirs
 
 
-def metrics(run_dir: Path) -> list[dict[str, Any]]:
-    """The metrics rows of one run."""
+def metrics(run_dir: Path, budget: int) -> list[dict[str, Any]]:
+    """The metrics rows of one run up to evaluation ``budget``.
+
+    A run reused from a sweep with a larger budget has gone further; its first ``budget`` rows
+    are what a run of that budget logs (extending a run is exact), so the tables of a smaller
+    budget read those, not the run's end.
+    """
     from rfqd_jax.run_log import read_metrics
 
-    return read_metrics(run_dir)
+    return [row for row in read_metrics(run_dir) if row["evaluation"] <= budget]
 
 
 def run_arena(run_dir: Path) -> Any:
@@ -151,14 +159,14 @@ def run_arena(run_dir: Path) -> Any:
     return arenas.build_arena(config.arena, config.seed)
 
 
-def final(runs: Sequence[Path], key: str) -> np.ndarray:
-    """(S,) the last value of ``key`` in each run."""
-    return np.array([metrics(r)[-1][key] for r in runs], dtype=float)
+def final(runs: Sequence[Path], key: str, budget: int) -> np.ndarray:
+    """(S,) the value of ``key`` in each run at evaluation ``budget``."""
+    return np.array([metrics(r, budget)[-1][key] for r in runs], dtype=float)
 
 
-def curve(runs: Sequence[Path], key: str) -> tuple[np.ndarray, np.ndarray]:
-    """Evaluations (T,) and values (S, T) of ``key`` over every run (same budget)."""
-    rows = [metrics(r) for r in runs]
+def curve(runs: Sequence[Path], key: str, budget: int) -> tuple[np.ndarray, np.ndarray]:
+    """Evaluations (T,) and values (S, T) of ``key`` over every run, up to evaluation ``budget``."""
+    rows = [metrics(r, budget) for r in runs]
     length = min(len(r) for r in rows)
     ev = np.array([row["evaluation"] for row in rows[0][:length]])
     return ev, np.array([[row[key] for row in r[:length]] for r in rows], dtype=float)

@@ -55,11 +55,11 @@ def main() -> None:
         for j, priority in enumerate(PRIORITIES):
             for i, emitter in enumerate(EMITTERS):
                 dirs = runs[f"{emitter}-{priority}"]
-                ev, dis = curve(dirs, "disagreement")
-                _, size = curve(dirs, "num_filled")
+                ev, dis = curve(dirs, "disagreement", args.budget)
+                _, size = curve(dirs, "num_filled", args.budget)
                 # only steps that executed an imagined candidate carry a (positive) predicted disagreement
                 mean_dis = np.array([row[row > 0].mean() if np.any(row > 0) else 0.0 for row in dis])
-                rec = final(dirs, "recovery_steps")
+                rec = final(dirs, "recovery_steps", args.budget)
                 for s in range(len(dirs)):
                     writer.writerow([emitter, priority, s, size[s, -1], rec[s], mean_dis[s]])
                 lines.append(f"| {emitter} | {priority} | {mean_std(size[:, -1])} | {mean_std(rec)} | {mean_std(mean_dis)} |")

@@ -30,9 +30,9 @@ VARIANTS = {"rf_qd": "safest", "rf_qd_fallback_recovery": "recovery"}  # run dir
 KEYS = ("steps_outside", "resets", "recovery_steps", "fallbacks", "qd_score", "coverage")
 
 
-def exits_after_fallback(run_dir: Path) -> int:
-    """How many of the run's steps that ended outside the safe region were fallback selections."""
-    rows = metrics(run_dir)
+def exits_after_fallback(run_dir: Path, budget: int) -> int:
+    """How many of the run's steps up to ``budget`` that ended outside the safe region were fallback selections."""
+    rows = metrics(run_dir, budget)
     fallbacks = np.array([0] + [row["fallbacks"] for row in rows])
     outside = np.array([row["end_distance"] <= 0.0 for row in rows])
     return int(np.sum(outside & (np.diff(fallbacks) > 0)))
@@ -55,8 +55,8 @@ def main() -> None:
         writer.writerow(["fallback", "seed", *KEYS, "exits_after_fallback"])
         for name, dirs in runs.items():
             fb = VARIANTS[name]
-            cols = {k: final(dirs, k) for k in KEYS}
-            after = np.array([exits_after_fallback(d) for d in dirs], dtype=float)
+            cols = {k: final(dirs, k, args.budget) for k in KEYS}
+            after = np.array([exits_after_fallback(d, args.budget) for d in dirs], dtype=float)
             for s in range(len(dirs)):
                 writer.writerow([fb, s, *(cols[k][s] for k in KEYS), after[s]])
             lines.append(
@@ -65,7 +65,7 @@ def main() -> None:
                 f"| {mean_std(100 * cols['coverage'])} |"
             )
             for ax, key in zip(axes, ("steps_outside", "qd_score")):
-                median_band(ax, *curve(dirs, key), label=f"fallback = {fb}")
+                median_band(ax, *curve(dirs, key, args.budget), label=f"fallback = {fb}")
                 ax.set_xlabel("real evaluations")
                 ax.set_ylabel(key)
     axes[0].legend()

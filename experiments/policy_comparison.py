@@ -47,7 +47,7 @@ def main() -> None:
         writer.writerow(["constraint", "priority", "seed", "coverage", "recovery_steps", "steps_outside"])
         for name, dirs in runs.items():
             constraint, priority = name.split("-")
-            cov, rec, out = (final(dirs, k) for k in ("coverage", "recovery_steps", "steps_outside"))
+            cov, rec, out = (final(dirs, k, args.budget) for k in ("coverage", "recovery_steps", "steps_outside"))
             for s in range(len(dirs)):
                 writer.writerow([constraint, priority, s, cov[s], rec[s], out[s]])
             lines.append(f"| {constraint} | {priority} | {mean_std(100 * cov)} | {mean_std(rec)} | {mean_std(out)} |")

@@ -20,7 +20,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from common import CONFIGS, arguments, final, mean_std, metrics, run_arena, run_grid, write_table  # noqa: E402
+from common import CONFIGS, arguments, final, logged, mean_std, metrics, run_arena, run_grid, write_table  # noqa: E402
 
 from rfqd_jax.plots import draw_trajectory  # noqa: E402
 
@@ -42,7 +42,7 @@ def main() -> None:
             means, stds = [], []
             for n in COLUMNS:
                 dirs = runs[f"{alg}-{n}"]
-                qd, cov, col, res = (final(dirs, k) for k in ("qd_score", "coverage", "collisions", "resets"))
+                qd, cov, col, res = (final(dirs, k, args.budget) for k in ("qd_score", "coverage", "collisions", "resets"))
                 for s in range(len(dirs)):
                     writer.writerow([alg, n, s, qd[s], cov[s], col[s], res[s]])
                 lines.append(f"| {label} | {n} | {mean_std(qd)} | {mean_std(100 * cov)} | {mean_std(col)} | {mean_std(res)} |")
@@ -62,7 +62,7 @@ def main() -> None:
     fig, axes = plt.subplots(3, len(COLUMNS), figsize=(3 * len(COLUMNS), 9))
     for j, n in enumerate(COLUMNS):
         rf_dir = runs[f"rf_qd-{n}"][0]
-        draw_trajectory(axes[0, j], metrics(rf_dir), run_arena(rf_dir), f"{n} columns: RF-QD path")
+        draw_trajectory(axes[0, j], metrics(rf_dir, args.budget), run_arena(rf_dir), f"{n} columns: RF-QD path")
         for i, alg in ((1, "rf_qd"), (2, "da_qd")):
             archive = np.load(runs[f"{alg}-{n}"][0] / "archive.npz")
             filled = np.isfinite(archive["fitnesses"])
@@ -70,7 +70,9 @@ def main() -> None:
             axes[i, j].set_xlim(-1.5, 1.5)
             axes[i, j].set_ylim(-1.5, 1.5)
             axes[i, j].set_aspect("equal")
-            axes[i, j].set_title(f"{ALGORITHMS[alg]} archive")
+            # archive.npz is the run's last; a run reused from a larger budget has gone further
+            end = logged(runs[f"{alg}-{n}"][0])
+            axes[i, j].set_title(f"{ALGORITHMS[alg]} archive" + (f" (evaluation {end})" if end != args.budget else ""))
     fig.tight_layout()
     fig.savefig(args.results / f"rooms_examples{args.tag}.png", dpi=100)
     plt.close(fig)

@@ -43,7 +43,7 @@ def main() -> None:
         writer = csv.writer(fh)
         writer.writerow(["variant", "seed", "resets", "steps_outside", "recovery_steps", "qd_score", "coverage"])
         for alg, dirs in runs.items():
-            cols = {k: final(dirs, k) for k in ("resets", "steps_outside", "recovery_steps", "qd_score", "coverage")}
+            cols = {k: final(dirs, k, args.budget) for k in ("resets", "steps_outside", "recovery_steps", "qd_score", "coverage")}
             for s in range(len(dirs)):
                 writer.writerow([alg, s] + [cols[k][s] for k in cols])
             rec = mean_std(cols["recovery_steps"]) if alg == "rf_qd" else "n/a"
@@ -55,7 +55,7 @@ def main() -> None:
 
     fig, axes = plt.subplots(1, 3, figsize=(13, 4.5))
     for ax, (alg, dirs) in zip(axes, runs.items()):
-        draw_trajectory(ax, metrics(dirs[0]), run_arena(dirs[0]), f"{LABEL[alg]} (seed 0)")
+        draw_trajectory(ax, metrics(dirs[0], args.budget), run_arena(dirs[0]), f"{LABEL[alg]} (seed 0)")
     fig.tight_layout()
     fig.savefig(args.results / f"fig_trajectory{args.tag}.png", dpi=120)
     plt.close(fig)
@@ -63,7 +63,7 @@ def main() -> None:
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     for alg, dirs in runs.items():
         for ax, key in zip(axes, ("qd_score", "coverage")):
-            median_band(ax, *curve(dirs, key), label=LABEL[alg])
+            median_band(ax, *curve(dirs, key, args.budget), label=LABEL[alg])
             ax.set_xlabel("real evaluations")
             ax.set_ylabel(key)
     axes[0].legend()

@@ -114,12 +114,17 @@ def test_a_larger_budget_extends_the_finished_runs_and_another_config_is_refused
     logs = sorted((per_seed_sweep / "runs").rglob("metrics.csv"))
     assert len(logs) == 6
     first_ten = [log.read_text().splitlines() for log in logs]
+    table_at_ten = (per_seed_sweep / "results" / "table1_t.csv").read_text()
     extended = _table1(per_seed_sweep, "--budget", "12", timeout=600)
     assert extended.returncode == 0, extended.stderr[-2000:]
     assert extended.stdout.count("at evaluation 10") == 6
     for log, before in zip(logs, first_ten):
         assert log.read_text().splitlines()[:11] == before  # header and evaluations 1-10 as they were
         assert [row["evaluation"] for row in csv.DictReader(log.open())] == [str(e) for e in range(1, 13)]
+    # the table of the smaller budget, from the same (now longer) runs, reads their evaluation 10
+    again = _table1(per_seed_sweep, "--budget", "10", timeout=300)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert (per_seed_sweep / "results" / "table1_t.csv").read_text() == table_at_ten
 
 
 @pytest.mark.slow
@@ -148,4 +153,16 @@ def test_exits_after_a_fallback_are_the_steps_outside_whose_selection_fell_back(
     (tmp_path / "metrics.csv").write_text(
         "evaluation,fallbacks,end_distance\n1,0,0.5\n2,1,-0.1\n3,1,-0.2\n4,2,0.3\n5,2,0.0\n"
     )
-    assert exits_after_fallback(tmp_path) == 1
+    assert exits_after_fallback(tmp_path, 5) == 1 and exits_after_fallback(tmp_path, 1) == 0
+
+
+def test_tables_read_a_longer_run_at_the_budget(monkeypatch, tmp_path):
+    """A run reused from a sweep of a larger budget is read up to the budget, not to its end."""
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    from common import curve, final, logged
+
+    (tmp_path / "metrics.csv").write_text("evaluation,resets\n" + "".join(f"{e},{e * 2}\n" for e in range(1, 13)))
+    assert logged(tmp_path) == 12 and logged(tmp_path / "none") == 0
+    assert final([tmp_path], "resets", 10).tolist() == [20.0]
+    ev, values = curve([tmp_path, tmp_path], "resets", 4)
+    assert ev.tolist() == [1, 2, 3, 4] and values.shape == (2, 4)
