@@ -7,6 +7,7 @@ import concurrent.futures as futures
 import multiprocessing
 import os
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -174,7 +175,9 @@ def curve(runs: Sequence[Path], key: str, budget: int) -> tuple[np.ndarray, np.n
 
 def median_band(ax: Any, ev: np.ndarray, values: np.ndarray, label: str | None = None, colour: str | None = None) -> None:
     """Median of ``values`` (S, T) over seeds against ``ev`` (T,), with the inter-quartile range shaded (NaNs ignored)."""
-    q1, med, q3 = np.nanpercentile(values, [25, 50, 75], axis=0)
+    with warnings.catch_warnings():  # a step where no run has a value (NaN) is drawn as a gap
+        warnings.simplefilter("ignore", RuntimeWarning)
+        q1, med, q3 = np.nanpercentile(values, [25, 50, 75], axis=0)
     (line,) = ax.plot(ev, med, label=label, color=colour)
     ax.fill_between(ev, q1, q3, color=line.get_color(), alpha=0.25)
 
