@@ -182,6 +182,22 @@ def median_band(ax: Any, ev: np.ndarray, values: np.ndarray, label: str | None =
     ax.fill_between(ev, q1, q3, color=line.get_color(), alpha=0.25)
 
 
+def curves_figure(runs: dict[str, list[Path]], keys: Sequence[str], labels: dict[str, str], budget: int, path: Path) -> None:
+    """One panel per metric in ``keys`` over evaluations, one median band per variant of ``runs``, saved to ``path``."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(keys), figsize=(5 * len(keys), 4), squeeze=False)
+    for name, dirs in runs.items():
+        for ax, key in zip(axes[0], keys):
+            median_band(ax, *curve(dirs, key, budget), label=labels[name])
+            ax.set_xlabel("real evaluations")
+            ax.set_ylabel(key)
+    axes[0, 0].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def mean_std(values: np.ndarray) -> str:
     """``mean +- std`` as the paper writes it."""
     return f"{values.mean():.1f} ± {values.std():.1f}"

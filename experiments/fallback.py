@@ -21,10 +21,9 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from common import CONFIGS, arguments, curve, final, mean_std, median_band, metrics, run_grid, write_table  # noqa: E402
+from common import CONFIGS, arguments, curves_figure, final, mean_std, metrics, run_grid, write_table  # noqa: E402
 
 VARIANTS = {"rf_qd": "safest", "rf_qd_fallback_recovery": "recovery"}  # run directory -> selection.fallback
 KEYS = ("steps_outside", "resets", "recovery_steps", "fallbacks", "qd_score", "coverage")
@@ -49,7 +48,6 @@ def main() -> None:
         "| fallback | steps outside | of them after a fallback | resets | recovery steps | fallbacks | QD-score | coverage (%) |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     with open(args.results / f"fallback{args.tag}.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(["fallback", "seed", *KEYS, "exits_after_fallback"])
@@ -64,14 +62,8 @@ def main() -> None:
                 f"| {mean_std(cols['recovery_steps'])} | {mean_std(cols['fallbacks'])} | {mean_std(cols['qd_score'])} "
                 f"| {mean_std(100 * cols['coverage'])} |"
             )
-            for ax, key in zip(axes, ("steps_outside", "qd_score")):
-                median_band(ax, *curve(dirs, key, args.budget), label=f"fallback = {fb}")
-                ax.set_xlabel("real evaluations")
-                ax.set_ylabel(key)
-    axes[0].legend()
-    fig.tight_layout()
-    fig.savefig(args.results / f"fallback{args.tag}.png", dpi=120)
-    plt.close(fig)
+    labels = {name: f"fallback = {fb}" for name, fb in VARIANTS.items()}
+    curves_figure(runs, ("steps_outside", "qd_score"), labels, args.budget, args.results / f"fallback{args.tag}.png")
     write_table(args, "fallback", lines)
 
 

@@ -17,7 +17,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from common import CONFIGS, arguments, curve, final, mean_std, median_band, metrics, run_arena, run_grid, write_table  # noqa: E402
+from common import CONFIGS, arguments, curves_figure, final, mean_std, metrics, run_arena, run_grid, write_table  # noqa: E402
 
 from rfqd_jax.plots import draw_trajectory  # noqa: E402
 
@@ -60,16 +60,7 @@ def main() -> None:
     fig.savefig(args.results / f"fig_trajectory{args.tag}.png", dpi=120)
     plt.close(fig)
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    for alg, dirs in runs.items():
-        for ax, key in zip(axes, ("qd_score", "coverage")):
-            median_band(ax, *curve(dirs, key, args.budget), label=LABEL[alg])
-            ax.set_xlabel("real evaluations")
-            ax.set_ylabel(key)
-    axes[0].legend()
-    fig.tight_layout()
-    fig.savefig(args.results / f"fig_baselines_performance{args.tag}.png", dpi=120)
-    plt.close(fig)
+    curves_figure(runs, ("qd_score", "coverage"), LABEL, args.budget, args.results / f"fig_baselines_performance{args.tag}.png")
 
 
 if __name__ == "__main__":
