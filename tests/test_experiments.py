@@ -166,3 +166,19 @@ def test_tables_read_a_longer_run_at_the_budget(monkeypatch, tmp_path):
     assert final([tmp_path], "resets", 10).tolist() == [20.0]
     ev, values = curve([tmp_path, tmp_path], "resets", 4)
     assert ev.tolist() == [1, 2, 3, 4] and values.shape == (2, 4)
+
+
+@pytest.mark.slow
+def test_imagined_disagreement_runs_every_emitter_from_a_finished_runs_checkpoint(per_seed_sweep, tmp_path):
+    run = per_seed_sweep / "runs" / "table1_t" / "rf_qd" / "seed0"
+    cmd = [sys.executable, "imagined_disagreement.py", str(run), "--repeats", "2", "--results", str(tmp_path)]
+    proc = subprocess.run(cmd, cwd=EXPERIMENTS, capture_output=True, text=True, timeout=600, env=dict(os.environ))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    rows = list(csv.DictReader((tmp_path / "imagined_disagreement.csv").open()))
+    assert [r["emitter"] for r in rows[::2]] == ["iso_line_dd", "cma_max_disagreement", "cma_min_disagreement", "cma_random_direction"]
+    assert all(int(r["evaluation"]) >= 10 and int(r["new_elites"]) > 0 for r in rows)
+    for r in rows:  # a disagreement is an ensemble's spread: positive
+        assert float(r["disagreement_new_elites"]) > 0 and float(r["disagreement_first_choice"]) > 0
+    stages = [tuple(r[k] for k in ("new_elites", "disagreement_new_elites", "disagreement_buffer")) for r in rows]
+    assert stages[0] != stages[1]  # two keys, two imaginations
+    assert "| rf_qd/seed0 | cma_min_disagreement |" in (tmp_path / "imagined_disagreement.md").read_text()
