@@ -198,6 +198,11 @@ def curves_figure(runs: dict[str, list[Path]], keys: Sequence[str], labels: dict
     plt.close(fig)
 
 
+def budget_line(args: argparse.Namespace) -> str:
+    """The first line of a result table: budget, seeds and the overrides every run took."""
+    return f"Budget {args.budget} evaluations, {args.seeds} seeds; overrides: {' '.join(args.overrides) or 'none'}"
+
+
 def mean_std(values: np.ndarray) -> str:
     """``mean +- std`` as the paper writes it."""
     return f"{values.mean():.1f} ± {values.std():.1f}"

@@ -23,7 +23,7 @@ import matplotlib
 matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 
-from common import CONFIGS, arguments, curves_figure, final, mean_std, metrics, run_grid, write_table  # noqa: E402
+from common import CONFIGS, arguments, budget_line, curves_figure, final, mean_std, metrics, run_grid, write_table  # noqa: E402
 
 VARIANTS = {"rf_qd": "safest", "rf_qd_fallback_recovery": "recovery"}  # run directory -> selection.fallback
 KEYS = ("steps_outside", "resets", "recovery_steps", "fallbacks", "qd_score", "coverage")
@@ -43,7 +43,7 @@ def main() -> None:
     args.results.mkdir(parents=True, exist_ok=True)
     runs = run_grid(CONFIGS / "table1.yaml", variants, args)
     lines = [
-        f"Budget {args.budget} evaluations, {args.seeds} seeds; overrides: {' '.join(args.overrides) or 'none'}",
+        budget_line(args),
         "",
         "| fallback | steps outside | of them after a fallback | resets | recovery steps | fallbacks | QD-score | coverage (%) |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",

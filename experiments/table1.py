@@ -17,7 +17,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from common import CONFIGS, arguments, curves_figure, final, mean_std, metrics, run_arena, run_grid, write_table  # noqa: E402
+from common import CONFIGS, arguments, budget_line, curves_figure, final, mean_std, metrics, run_arena, run_grid, write_table  # noqa: E402
 
 from rfqd_jax.plots import draw_trajectory  # noqa: E402
 
@@ -34,7 +34,7 @@ def main() -> None:
     runs = run_grid(CONFIGS / "table1.yaml", {alg: [f"loop.algorithm={alg}"] for alg in PAPER}, args)
     args.results.mkdir(parents=True, exist_ok=True)
     lines = [
-        f"Budget {args.budget} evaluations, {args.seeds} seeds; overrides: {' '.join(args.overrides) or 'none'}",
+        budget_line(args),
         "",
         "| variant | resets | steps outside | recovery steps | paper resets | paper steps outside | paper recovery |",
         "| --- | --- | --- | --- | --- | --- | --- |",
