@@ -31,8 +31,8 @@ from emitters import EMITTERS
 from rfqd_jax.algorithms.candidates import candidates_from_imagination, select_and_take
 from rfqd_jax.algorithms.imagined_qd import ImaginationSetup, imagined_repertoire
 from rfqd_jax.algorithms.loop import Runner
-from rfqd_jax.checkpoint import RunCheckpoints
-from rfqd_jax.config import load_config
+from rfqd_jax.checkpoint import CheckpointError, RunCheckpoints
+from rfqd_jax.config import ConfigError, load_config
 from rfqd_jax.qd.repertoire import is_filled
 
 COLUMNS = {  # CSV name -> table header
@@ -53,6 +53,8 @@ def stage_disagreements(runner: Runner, emitter: str, key: jax.Array) -> tuple[i
     new = np.asarray(is_filled(imagined)) & changed
     dis = np.asarray(imagined.extras["disagreement"])
     cand = candidates_from_imagination(imagined, a.real, config.imagination.candidate_capacity)
+    if not new.any():  # nothing new imagined: no buffer to choose from
+        return 0, float("nan"), float("nan"), float("nan")
     in_buffer = np.asarray(cand.disagreement)[np.asarray(cand.mask)]
     chosen = select_and_take(runner.world.pose, cand, a.real, runner.arena, runner.selection, config.repertoire.novelty_k)[3]
     return int(new.sum()), float(dis[new].mean()), float(in_buffer.mean()), float(chosen)
@@ -68,9 +70,12 @@ def main() -> None:
     args.results.mkdir(parents=True, exist_ok=True)
     rows = []
     for run_dir in args.runs:
-        config = load_config(run_dir / "config.yaml")
-        runner = Runner(config)
-        evaluation = RunCheckpoints(run_dir, config.loop.keep_checkpoints).restore(runner).evaluation
+        try:
+            config = load_config(run_dir / "config.yaml")
+            runner = Runner(config)
+            evaluation = RunCheckpoints(run_dir, config.loop.keep_checkpoints).restore(runner).evaluation
+        except (CheckpointError, ConfigError) as err:
+            raise SystemExit(f"error: {run_dir}: {err}") from None
         for emitter in EMITTERS:
             for r, key in enumerate(jax.random.split(jax.random.key(config.seed), args.repeats)):
                 rows.append([str(run_dir), evaluation, emitter, r, *stage_disagreements(runner, emitter, key)])
@@ -89,7 +94,7 @@ def main() -> None:
     ]
     for run_dir in args.runs:
         for emitter in EMITTERS:
-            vals = np.array([row[4:] for row in rows if row[0] == str(run_dir) and row[2] == emitter])
+            vals = np.array([row[4:] for row in rows if row[0] == str(run_dir) and row[2] == emitter], dtype=float)
             lines.append(f"| {run_dir.parent.name}/{run_dir.name} | {emitter} | " + " | ".join(f"{vals[:, i].mean():.2f} ± {vals[:, i].std():.2f}" for i in range(len(COLUMNS))) + " |")
     text = "\n".join(lines)
     (args.results / f"imagined_disagreement{args.tag}.md").write_text(text + "\n")

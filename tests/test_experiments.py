@@ -182,3 +182,10 @@ def test_imagined_disagreement_runs_every_emitter_from_a_finished_runs_checkpoin
     stages = [tuple(r[k] for k in ("new_elites", "disagreement_new_elites", "disagreement_buffer")) for r in rows]
     assert stages[0] != stages[1]  # two keys, two imaginations
     assert "| rf_qd/seed0 | cma_min_disagreement |" in (tmp_path / "imagined_disagreement.md").read_text()
+
+
+def test_imagined_disagreement_names_a_run_it_cannot_read(tmp_path):
+    proc = subprocess.run([sys.executable, "imagined_disagreement.py", str(tmp_path / "none"), "--results", str(tmp_path)],
+                          cwd=EXPERIMENTS, capture_output=True, text=True, timeout=300, env=dict(os.environ))
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr
+    assert f"error: {tmp_path / 'none'}: config file" in proc.stderr
