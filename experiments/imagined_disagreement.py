@@ -28,12 +28,11 @@ import numpy as np
 from common import RESULTS
 from emitters import EMITTERS
 
-from rfqd_jax.algorithms.candidates import candidates_from_imagination, select_and_take
+from rfqd_jax.algorithms.candidates import candidates_from_imagination, new_elites, select_and_take
 from rfqd_jax.algorithms.imagined_qd import ImaginationSetup, imagined_repertoire
 from rfqd_jax.algorithms.loop import Runner
 from rfqd_jax.checkpoint import CheckpointError, RunCheckpoints
 from rfqd_jax.config import ConfigError, load_config
-from rfqd_jax.qd.repertoire import is_filled
 
 COLUMNS = {  # CSV name -> table header
     "new_elites": "new imagined elites",
@@ -49,8 +48,7 @@ def stage_disagreements(runner: Runner, emitter: str, key: jax.Array) -> tuple[i
     setup = ImaginationSetup.from_config(dataclasses.replace(config, imagination=dataclasses.replace(config.imagination, emitter=emitter)))
     a = runner.arrays
     imagined, _, _ = imagined_repertoire(key, a.real, a.model_state, a.start_state, setup)
-    changed = np.any(np.asarray(imagined.genotypes != a.real.genotypes), axis=-1) | ~np.asarray(is_filled(a.real))
-    new = np.asarray(is_filled(imagined)) & changed
+    new = np.asarray(new_elites(imagined, a.real))
     dis = np.asarray(imagined.extras["disagreement"])
     cand = candidates_from_imagination(imagined, a.real, config.imagination.candidate_capacity)
     if not new.any():  # nothing new imagined: no buffer to choose from

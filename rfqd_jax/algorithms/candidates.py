@@ -57,13 +57,21 @@ def empty_candidates(capacity: int, genotype_dim: int = 36) -> CandidateBuffer:
     )
 
 
-@partial(jax.jit, static_argnames="capacity")
-def candidates_from_imagination(imagined: Repertoire, real: Repertoire, capacity: int) -> CandidateBuffer:
-    """Elites of ``imagined`` that the real repertoire does not hold, up to ``capacity``.
+def new_elites(imagined: Repertoire, real: Repertoire) -> Array:
+    """(C,) the cells of ``imagined`` that hold an imagined solution: filled, and empty or different in ``real``.
 
     The imagined repertoire starts as a copy of the real one, so a cell whose genotype
-    differs (or that is empty in the real one) holds an imagined solution. When there are
-    more than ``capacity``, the ones of highest predicted fitness are kept.
+    differs (or that is empty in the real one) was filled or improved in imagination.
+    """
+    changed = jnp.any(imagined.genotypes != real.genotypes, axis=-1) | ~is_filled(real)
+    return is_filled(imagined) & changed
+
+
+@partial(jax.jit, static_argnames="capacity")
+def candidates_from_imagination(imagined: Repertoire, real: Repertoire, capacity: int) -> CandidateBuffer:
+    """Elites of ``imagined`` that the real repertoire does not hold (:func:`new_elites`), up to ``capacity``.
+
+    When there are more than ``capacity``, the ones of highest predicted fitness are kept.
 
     Args:
         imagined: repertoire after QD in imagination; extras ``disagreement`` (C,) and
@@ -71,8 +79,7 @@ def candidates_from_imagination(imagined: Repertoire, real: Repertoire, capacity
         real: the real repertoire it was copied from.
         capacity: K.
     """
-    changed = jnp.any(imagined.genotypes != real.genotypes, axis=-1) | ~is_filled(real)
-    new = is_filled(imagined) & changed
+    new = new_elites(imagined, real)
     order = jnp.argsort(jnp.where(new, -imagined.fitnesses, jnp.inf))[:capacity]
     return CandidateBuffer(
         params=imagined.genotypes[order],
