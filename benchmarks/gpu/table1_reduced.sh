@@ -1,6 +1,7 @@
 # Table 1 at reduced budgets on the GPU machine, raised one after another in one call: BUDGETS
 # (default "3000"; e.g. "3000 10000"), JOBS (default 16 per-seed processes for the 16 host cores
-# that step the C worlds), T1 (the time limit of all of them together, default 530 s). Each budget's
+# that step the C worlds), T1 (the time limit of all of them together, default 530 s), OVERRIDES
+# (KEY=VALUE for every run, e.g. "loop.checkpoint_every=500" so that T1 cuts off less). Each budget's
 # tables and figures go to $OUT/results_<budget>, the run files of the last one to $OUT.
 # The runs stay in /tmp/runs on the machine: a later call on the same warm machine with a larger
 # budget extends them (a fresh machine starts them again; checkpoints are too large for $OUT).
@@ -11,7 +12,7 @@ cd experiments
 timeout ${T1:-530} bash -c '
 for budget in ${BUDGETS:-3000}; do
   echo "budget $budget from $(date +%T)"
-  python3 table1.py --jobs ${JOBS:-16} --budget $budget --tag _gpu --runs /tmp/runs --results $OUT/results_$budget 2>&1 | grep -v -i "warning\|warp" | tail -12
+  python3 table1.py --jobs ${JOBS:-16} --budget $budget --tag _gpu --runs /tmp/runs --results $OUT/results_$budget $OVERRIDES 2>&1 | grep -v -i "warning\|warp" | tail -12
   echo "budget $budget done $(date +%T)"
 done'
 cd /tmp/runs && find . \( -name metrics.csv -o -name config.yaml -o -name seeds.yaml -o -name archive.npz \) | tar czf $OUT/runs_table1.tgz -T -
