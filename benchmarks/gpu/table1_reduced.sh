@@ -1,12 +1,16 @@
 # Table 1 at reduced budgets on the GPU machine, raised one after another in one call: BUDGETS
 # (default "3000"; e.g. "3000 10000"), JOBS (default 16 per-seed processes for the 16 host cores
-# that step the C worlds), T1 (the time limit of all of them together, default 530 s), OVERRIDES
+# that step the C worlds; 30 runs all of them at once, so a time limit leaves them at about the
+# same evaluation), T1 (the time limit of all of them together, default 530 s), OVERRIDES
 # (KEY=VALUE for every run, e.g. "loop.checkpoint_every=500" so that T1 cuts off less). Each budget's
 # tables and figures go to $OUT/results_<budget>, the run files of the last one to $OUT.
 # The runs stay in /tmp/runs on the machine: a later call on the same warm machine with a larger
 # budget extends them (a fresh machine starts them again; checkpoints are too large for $OUT).
 source benchmarks/gpu/prelude.sh
 export XLA_PYTHON_CLIENT_PREALLOCATE=false
+# every budget starts its runs' processes again: a shared compilation cache spares them (and a
+# later call) compiling the same programs again
+export JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=0
 cd experiments
 # timeout signals its whole process group, so the per-seed worker processes stop with it
 timeout ${T1:-530} bash -c '
