@@ -3,7 +3,8 @@
 # that step the C worlds; 30 runs all of them at once, so a time limit leaves them at about the
 # same evaluation), T1 (the time limit of all of them together, default 530 s), OVERRIDES
 # (KEY=VALUE for every run, e.g. "loop.checkpoint_every=500" so that T1 cuts off less). Each budget's
-# tables and figures go to $OUT/results_<budget>, the run files of the last one to $OUT.
+# tables and figures go to results_<budget>/ in $OUT/results.tgz, the run logs to
+# $OUT/runs_<variant>.tar.xz (.gz where xz is missing).
 # The runs stay in /tmp/runs on the machine: a later call on the same warm machine with a larger
 # budget extends them (a fresh machine starts them again; checkpoints are too large for $OUT).
 source benchmarks/gpu/prelude.sh
@@ -19,5 +20,11 @@ for budget in ${BUDGETS:-3000}; do
   python3 table1.py --jobs ${JOBS:-16} --budget $budget --tag _gpu --runs /tmp/runs --results $OUT/results_$budget $OVERRIDES 2>&1 | grep -v -i "warning\|warp" | tail -12
   echo "budget $budget done $(date +%T)"
 done'
-cd /tmp/runs && find . \( -name metrics.csv -o -name config.yaml -o -name seeds.yaml -o -name archive.npz \) | tar czf $OUT/runs_table1.tgz -T -
-ls -la $OUT $OUT/results_* 2>/dev/null | head -40
+# at most 8 files of 16 MiB come back: every budget's tables and figures in one tarball, each
+# variant's logs (10 seeds x 10,000 rows, ~35 MB of CSV) in one of their own
+cd $OUT && tar czf results.tgz results_* && rm -rf results_*
+if command -v xz >/dev/null; then pack=J ext=xz; else pack=z ext=gz; fi
+cd /tmp/runs/table1_gpu && for variant in *; do
+  find $variant \( -name metrics.csv -o -name config.yaml -o -name seeds.yaml \) | tar c${pack}f $OUT/runs_$variant.tar.$ext -T -
+done
+ls -la $OUT
