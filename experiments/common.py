@@ -34,6 +34,11 @@ def arguments(description: str, default_budget: int) -> argparse.Namespace:
     )
     parser.add_argument("--runs", type=Path, default=Path("runs/experiments"), help="parent of the run directories")
     parser.add_argument("--tag", default="", help="suffix of the result files (e.g. a reduced budget)")
+    parser.add_argument(
+        "--run-only", type=lambda names: names.split(","), metavar="VARIANT[,VARIANT...]",
+        help="run only these variants and write no tables (a sweep split over machines: the tables come "
+        "from a later call without it, once every variant's runs are in --runs)",
+    )
     parser.add_argument("--results", type=Path, default=RESULTS, help="where tables and figures go")
     parser.add_argument("overrides", nargs="*", help="KEY=VALUE applied to every run (e.g. a smaller model on a CPU)")
     return parser.parse_args()
@@ -94,15 +99,22 @@ def _batch_seeds(variant_dir: Path, seeds: list[int], batched: bool, done: set[i
 def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namespace) -> dict[str, list[Path]]:
     """Run every variant x seed; returns the run directories per variant (seed order).
 
+    With ``--run-only`` it runs those variants' seeds and exits (status 0) before any table.
+
     Seed ``s`` of a variant runs in ``RUNS/CONFIG{tag}/VARIANT/seed<s>/`` either alone or, with
     ``--batched``, in one process with the variant's other seeds (the same files either way).
     """
     from rfqd_jax.run_log import read_seeds, seed_dir
 
+    unknown = sorted(set(args.run_only or ()) - set(variants))
+    if unknown:
+        raise SystemExit(f"error: --run-only {' '.join(unknown)}: no such variant; allowed: {', '.join(variants)}")
     seeds = list(range(args.seeds))
     jobs: dict[tuple[str, tuple[int, ...]], tuple[Any, ...]] = {}
     dirs: dict[str, list[Path]] = {}
     for name, extra in variants.items():
+        if args.run_only and name not in args.run_only:
+            continue
         variant_dir = args.runs / f"{config.stem}{args.tag}" / name
         overrides = list(args.overrides) + extra + [f"loop.budget={args.budget}"]
         dirs[name] = [seed_dir(variant_dir, s) for s in seeds]
@@ -136,6 +148,9 @@ def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namesp
         print("\n".join(failed), file=sys.stderr)
         print("(those run directories are kept as they are: pick another --runs or --tag to run them anew)", file=sys.stderr)
         raise SystemExit(2)
+    if args.run_only:
+        print(f"ran {', '.join(args.run_only)} only; the tables come from a call without --run-only")
+        raise SystemExit(0)
     return dirs
 
 

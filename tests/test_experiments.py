@@ -127,6 +127,17 @@ def test_a_larger_budget_extends_the_finished_runs_and_another_config_is_refused
     assert (per_seed_sweep / "results" / "table1_t.csv").read_text() == table_at_ten
 
 
+def test_run_only_runs_those_variants_and_no_table_and_names_the_allowed_ones(tmp_path):
+    """A sweep split over machines: --run-only runs the named variants' seeds and stops before the tables."""
+    ran = _table1(tmp_path, "--seeds", "1", "--run-only", "vanilla_qd", timeout=600)
+    assert ran.returncode == 0, ran.stderr[-2000:]
+    assert [p.parent.parent.name for p in (tmp_path / "runs").rglob("metrics.csv")] == ["vanilla_qd"]
+    assert not (tmp_path / "results").exists()
+    wrong = _table1(tmp_path, "--run-only", "rf_qd,rfqd", timeout=120)
+    assert wrong.returncode != 0 and "Traceback" not in wrong.stderr
+    assert "--run-only rfqd: no such variant; allowed: vanilla_qd, da_qd, rf_qd" in wrong.stderr
+
+
 @pytest.mark.slow
 def test_fallback_script_reuses_table1s_rf_qd_runs_and_runs_the_recovery_fallback(per_seed_sweep):
     runs = per_seed_sweep / "runs" / "table1_t"
