@@ -2,7 +2,8 @@
 # (default "3000"; e.g. "3000 10000"), JOBS (default 16 per-seed processes for the 16 host cores
 # that step the C worlds; 30 runs all of them at once, so a time limit leaves them at about the
 # same evaluation), T1 (the time limit of all of them together, default 530 s), OVERRIDES
-# (KEY=VALUE for every run, e.g. "loop.checkpoint_every=500" so that T1 cuts off less). Each budget's
+# (KEY=VALUE for every run, e.g. "loop.checkpoint_every=500" so that T1 cuts off less), RUN_ONLY
+# (e.g. "da_qd,rf_qd": only those variants and no tables; Vanilla-QD needs no GPU). Each budget's
 # tables and figures go to results_<budget>/ in $OUT/results.tgz, the run logs to
 # $OUT/runs_<variant>.tar.xz (.gz where xz is missing).
 # The runs stay in /tmp/runs on the machine: a later call on the same warm machine with a larger
@@ -17,14 +18,15 @@ cd experiments
 timeout ${T1:-530} bash -c '
 for budget in ${BUDGETS:-3000}; do
   echo "budget $budget from $(date +%T)"
-  python3 table1.py --jobs ${JOBS:-16} --budget $budget --tag _gpu --runs /tmp/runs --results $OUT/results_$budget $OVERRIDES 2>&1 | grep -v -i "warning\|warp" | tail -12
+  python3 table1.py --jobs ${JOBS:-16} --budget $budget --tag _gpu --runs /tmp/runs --results $OUT/results_$budget ${RUN_ONLY:+--run-only $RUN_ONLY} $OVERRIDES 2>&1 | grep -v -i "warning\|warp" | tail -12
   echo "budget $budget done $(date +%T)"
 done'
 # at most 8 files of 16 MiB come back: every budget's tables and figures in one tarball, each
-# variant's logs (10 seeds x 10,000 rows, ~35 MB of CSV) in one of their own
-cd $OUT && tar czf results.tgz results_* && rm -rf results_*
+# variant's logs and archives (10 seeds x 10,000 rows, ~35 MB of CSV; ~10 MB packed) in one of
+# their own: with them a later table1.py call elsewhere finds the runs finished
+cd $OUT && if ls -d results_* >/dev/null 2>&1; then tar czf results.tgz results_* && rm -rf results_*; fi
 if command -v xz >/dev/null; then pack=J ext=xz; else pack=z ext=gz; fi
 cd /tmp/runs/table1_gpu && for variant in *; do
-  find $variant \( -name metrics.csv -o -name config.yaml -o -name seeds.yaml \) | tar c${pack}f $OUT/runs_$variant.tar.$ext -T -
+  find $variant \( -name metrics.csv -o -name config.yaml -o -name seeds.yaml -o -name archive.npz \) | tar c${pack}f $OUT/runs_$variant.tar.$ext -T -
 done
 ls -la $OUT
