@@ -97,7 +97,8 @@ def _batch_seeds(variant_dir: Path, seeds: list[int], batched: bool, done: set[i
 
 
 def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namespace) -> dict[str, list[Path]]:
-    """Run every variant x seed; returns the run directories per variant (seed order).
+    """Run every variant x seed; returns the run directories per variant (seed order), with
+    ``--results`` made ready for the tables.
 
     With ``--run-only`` it runs those variants' seeds and exits (status 0) before any table.
 
@@ -151,6 +152,7 @@ def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namesp
     if args.run_only:
         print(f"ran {', '.join(args.run_only)} only; the tables come from a call without --run-only")
         raise SystemExit(0)
+    args.results.mkdir(parents=True, exist_ok=True)
     return dirs
 
 

@@ -45,7 +45,6 @@ def main() -> None:
         for e in EMITTERS
         for p, w in PRIORITIES.items()
     }
-    args.results.mkdir(parents=True, exist_ok=True)
     runs = run_grid(CONFIGS / "emitters.yaml", variants, args)
     fig, axes = plt.subplots(3, len(PRIORITIES), figsize=(4 * len(PRIORITIES), 9), squeeze=False)
     lines = ["| emitter | prioritisation | archive size | recovery steps | mean selected disagreement |", "| --- | --- | --- | --- | --- |"]

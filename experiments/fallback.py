@@ -40,7 +40,6 @@ def exits_after_fallback(run_dir: Path, budget: int) -> int:
 def main() -> None:
     args = arguments(__doc__.split("\n\n")[0], default_budget=10_000)
     variants = {name: ["loop.algorithm=rf_qd", f"selection.fallback={fb}"] for name, fb in VARIANTS.items()}
-    args.results.mkdir(parents=True, exist_ok=True)
     runs = run_grid(CONFIGS / "table1.yaml", variants, args)
     lines = [
         budget_line(args),

@@ -37,7 +37,6 @@ def main() -> None:
         for c in CONSTRAINTS
         for p, w in PRIORITIES.items()
     }
-    args.results.mkdir(parents=True, exist_ok=True)
     runs = run_grid(CONFIGS / "policy_comparison.yaml", variants, args)
     lines = ["| constraint | prioritisation | final coverage (%) | recovery steps | steps outside |", "| --- | --- | --- | --- | --- |"]
     fig, ax = plt.subplots(figsize=(7, 5))

@@ -31,7 +31,6 @@ ALGORITHMS = {"rf_qd": "RF-QD", "da_qd": "DA-QD (collision resets)", "naive_da_q
 def main() -> None:
     args = arguments(__doc__.split("\n\n")[0], default_budget=10_000)
     variants = {f"{alg}-{n}": [f"loop.algorithm={alg}", f"arena.num_columns={n}"] for alg in ALGORITHMS for n in COLUMNS}
-    args.results.mkdir(parents=True, exist_ok=True)
     runs = run_grid(CONFIGS / "rooms.yaml", variants, args)
     lines = ["| algorithm | columns | QD-score | coverage (%) | collisions | resets |", "| --- | --- | --- | --- | --- | --- |"]
     fig, ax = plt.subplots(figsize=(6, 4))

@@ -32,7 +32,6 @@ LABEL = {"vanilla_qd": "Vanilla-QD", "da_qd": "DA-QD", "rf_qd": "RF-QD"}
 def main() -> None:
     args = arguments(__doc__.split("\n\n")[0], default_budget=10_000)
     runs = run_grid(CONFIGS / "table1.yaml", {alg: [f"loop.algorithm={alg}"] for alg in PAPER}, args)
-    args.results.mkdir(parents=True, exist_ok=True)
     lines = [
         budget_line(args),
         "",
