@@ -21,9 +21,12 @@ os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_sched
 from harness import run_case, write_results  # noqa: E402
 
 
-CASES = ("mujoco_c", "mujoco_c_device_helpers", "mjx_single", "mjx_batch")
-"""``mujoco_c_device_helpers``: the C backend with its jitted helpers moved from the host CPU
-to the default device (the accelerator), as they ran before; for the side-by-side ratio."""
+CASES = ("mujoco_c", "mujoco_c_stepped", "mujoco_c_device_helpers", "mjx_single", "mjx_batch")
+"""``mujoco_c_stepped``: the C backend stepping from Python one control step at a time (as it
+does with obstacles or an observer, here a no-op observer), against ``mujoco_c``'s one
+``rollout`` call per behaviour. ``mujoco_c_device_helpers``: the C backend with its jitted
+helpers moved from the host CPU to the default device (the accelerator), as they ran before.
+Both for side-by-side ratios."""
 
 
 def _run_case(case: str, batch: int, repeats: int) -> dict:
@@ -46,8 +49,9 @@ def _run_case(case: str, batch: int, repeats: int) -> dict:
         world = MujocoWorld(scene, world_cfg, ControllerConfig())
         if case == "mujoco_c_device_helpers":
             world._host = jax.devices()[0]
-        world.execute(params[0])
-        run = lambda: [world.execute(p) for p in params]  # noqa: E731
+        observer = (lambda m, d: None) if case == "mujoco_c_stepped" else None
+        world.execute(params[0], observer)
+        run = lambda: [world.execute(p, observer) for p in params]  # noqa: E731
         compile_s = 0.0
     elif case == "mjx_single":
         from rfqd_jax.world.mjx_world import MjxWorld
@@ -91,7 +95,7 @@ def main() -> None:
     parser.add_argument("--timeout", type=float, default=900.0, help="seconds per case")
     parser.add_argument("--out", default=None, help="JSON output path")
     parser.add_argument(
-        "--cases", nargs="+", choices=CASES, default=["mujoco_c", "mjx_single", "mjx_batch"], help="which cases to run"
+        "--cases", nargs="+", choices=CASES, default=["mujoco_c", "mujoco_c_stepped", "mjx_single", "mjx_batch"], help="which cases to run"
     )
     parser.add_argument("--case", default=None, help=argparse.SUPPRESS)
     parser.add_argument("--batch", type=int, default=1, help=argparse.SUPPRESS)

@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+from mujoco import rollout
 
 from rfqd_jax.config import ControllerConfig, WorldConfig
 from rfqd_jax.controller import target_trajectory
@@ -20,6 +21,7 @@ from rfqd_jax.world.scene import Scene
 from rfqd_jax.world.timing import BehaviourTiming
 
 _STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+_FULL_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS  # the state rollout() takes and returns per step
 _pose_from_qpos = jax.jit(pose_from_qpos)
 # MuJoCo's own instability alarms: it silently resets (qacc) or zeroes (ctrl) bad values.
 _BAD_WARNINGS = tuple(
@@ -40,6 +42,10 @@ class MujocoWorld:
     flagged ``nan`` and the simulator is rolled back to the state before it, so the
     reset-free run can go on from a physical state.
 
+    Without obstacles or an observer a behaviour's physics steps run in one call to MuJoCo's
+    ``rollout`` (C, no Python per step; bit for bit the same as stepping here, and ~1.5x faster);
+    with obstacles each step is checked for contact, so those step one by one.
+
     Its small jitted helpers (gait targets, outcome summary, pose) run on the host CPU, next to
     the simulator: on a GPU machine each would otherwise pay a dispatch and two transfers per
     behaviour. Their outputs are uncommitted, so jitted consumers move them where they run.
@@ -52,6 +58,10 @@ class MujocoWorld:
         self._world = world
         self._timing = BehaviourTiming.from_config(world)
         self._host = jax.local_devices(backend="cpu")[0]
+        # where qpos and qvel lie in a full-physics state vector (time comes first)
+        time_size = mujoco.mj_stateSize(self._model, mujoco.mjtState.mjSTATE_TIME)
+        self._qpos = slice(time_size, time_size + self._model.nq)
+        self._qvel = slice(self._qpos.stop, self._qpos.stop + self._model.nv)
         self._targets = jax.jit(
             lambda p: target_trajectory(p, self._timing.gait_steps, world.ctrl_dt, controller)
         )
@@ -95,17 +105,25 @@ class MujocoWorld:
                 hit = hit or bool(touching.any())
         return hit
 
-    def execute(
-        self, params: Params, observer: Callable[[mujoco.MjModel, mujoco.MjData], None] | None = None
-    ) -> BehaviourResult:
-        """Settle at the neutral stance, then run the gait of ``params`` (36,).
+    def _roll_out(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Settle and gait in one ``rollout`` call; qpos (G+1, nq) and qvel (G+1, nv) at the gait's control steps.
 
-        ``observer``, if given, is called after every control step (e.g. to render frames).
+        ``rollout`` steps ``self._data`` itself, so it ends in the state (warm start included) that
+        stepping here would leave.
         """
-        backup = self.get_state()
-        warnings_before = self._bad_warnings()
-        with jax.default_device(self._host):
-            actions = np.asarray(self._targets(jnp.asarray(np.asarray(params), jnp.float32)), np.float64)
+        m, d, timing = self._model, self._data, self._timing
+        ctrl = np.concatenate([np.zeros((timing.settle_steps, m.nu)), actions]).repeat(timing.substeps, axis=0)
+        start = np.empty(mujoco.mj_stateSize(m, _FULL_SPEC), np.float64)
+        mujoco.mj_getState(m, d, start, _FULL_SPEC)
+        states, _ = rollout.rollout(m, d, start, ctrl, initial_warmstart=d.qacc_warmstart.copy())
+        # states[0, k] follows physics step k + 1; the frames are the states after settling and after each control step
+        frames = np.concatenate([start[None], states[0]])[timing.settle_steps * timing.substeps :: timing.substeps]
+        return frames[:, self._qpos].astype(np.float32), frames[:, self._qvel].astype(np.float32)
+
+    def _step_through(
+        self, actions: np.ndarray, observer: Callable[[mujoco.MjModel, mujoco.MjData], None] | None
+    ) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Settle and gait one control step at a time: qpos (G+1, nq), qvel (G+1, nv), and whether an obstacle was hit."""
         hit = False
         zero = np.zeros(self._model.nu)
         for _ in range(self._timing.settle_steps):
@@ -120,8 +138,24 @@ class MujocoWorld:
             qvel.append(self._data.qvel.copy())
             if observer is not None:
                 observer(self._model, self._data)
+        return np.asarray(qpos, np.float32), np.asarray(qvel, np.float32), hit
+
+    def execute(
+        self, params: Params, observer: Callable[[mujoco.MjModel, mujoco.MjData], None] | None = None
+    ) -> BehaviourResult:
+        """Settle at the neutral stance, then run the gait of ``params`` (36,).
+
+        ``observer``, if given, is called after every control step (e.g. to render frames).
+        """
+        backup = self.get_state()
+        warnings_before = self._bad_warnings()
+        with jax.default_device(self._host):
+            actions = np.asarray(self._targets(jnp.asarray(np.asarray(params), jnp.float32)), np.float64)
+        if observer is None and not self._obstacles.size:
+            (qpos_arr, qvel_arr), hit = self._roll_out(actions), False
+        else:
+            qpos_arr, qvel_arr, hit = self._step_through(actions, observer)
         unstable = self._bad_warnings() > warnings_before
-        qpos_arr, qvel_arr = np.asarray(qpos, np.float32), np.asarray(qvel, np.float32)
         if unstable:
             qpos_arr[-1] = np.nan
         with jax.default_device(self._host):

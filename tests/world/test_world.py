@@ -51,6 +51,19 @@ def test_state_restore_continues_bit_for_bit():
     np.testing.assert_array_equal(np.asarray(first.trajectory.states), np.asarray(again.trajectory.states))
 
 
+def test_rollout_matches_stepping_one_control_step_at_a_time_bit_for_bit():
+    """The fast path (one MuJoCo rollout call) and the stepped one (taken with an observer) agree exactly."""
+    rolled, stepped = _c_world(), _c_world()
+    frames = []
+    for params in _random_params(3, seed=5):
+        fast = rolled.execute(jnp.asarray(params))
+        slow = stepped.execute(jnp.asarray(params), observer=lambda m, d: frames.append(d.time))
+        np.testing.assert_array_equal(np.asarray(fast.trajectory.states), np.asarray(slow.trajectory.states))
+        # the simulators are left in the same state (warm start included), so the next behaviour agrees too
+        np.testing.assert_array_equal(rolled.get_state()["mujoco_state"], stepped.get_state()["mujoco_state"])
+    assert len(frames) == 3 * 350  # the observer saw every control step of settle and gait
+
+
 def test_unstable_physics_is_flagged_and_rolled_back():
     world = _c_world(WorldConfig(solver_iterations=1, ls_iterations=2))  # measured unstable for most gaits
     flagged = 0
