@@ -155,6 +155,10 @@ class SelectionConfig:
     disagreement_weight: float = _rng(-100.0, 100.0, 0.0)
     novelty_weight: float = _rng(-100.0, 100.0, 1.0)
     fallback: Literal["safest", "recovery"] = "safest"
+    # when no candidate passes, first refill the buffer by imagination from the current archive
+    # and model and select again; ``fallback`` applies only if still none passes (or the step
+    # had refilled already)
+    refill_on_fallback: bool = False
 
 
 @dataclass(frozen=True)

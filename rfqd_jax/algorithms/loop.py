@@ -8,7 +8,10 @@ One real evaluation per :meth:`Runner.step`, in plain Python calling jitted piec
   collided (the robot's body touched the unsafe set). ``beta`` is the robot's margin: the
   signed distance is measured from the torso centre, while legs reach ~0.28 m. When no candidate passes the constraint (the paper is silent),
   ``selection.fallback`` decides: ``safest`` executes the candidate of highest predicted
-  epsilon, ``recovery`` runs the recovery policy instead; both are counted as fallbacks;
+  epsilon, ``recovery`` runs the recovery policy instead; both are counted as fallbacks.
+  With ``selection.refill_on_fallback`` a step whose buffer has no passing candidate first
+  refills the buffer by imagination (the paper refills only an empty one) and selects again;
+  if imagination finds nothing new, the old buffer and its choice stand;
 * ``da_qd``: a uniformly random imagined candidate, emulated resets (circle: 0.5 m outside;
   room: on any collision);
 * ``naive_da_qd``: DA-QD never reset;
@@ -55,7 +58,7 @@ from rfqd_jax.qd.map_elites import ask
 from rfqd_jax.qd.metrics import archive_stats
 from rfqd_jax.qd.repertoire import AddStatus, Repertoire, add, is_filled, repertoire_from_config
 from rfqd_jax.seed_axis import tree_where
-from rfqd_jax.selection.policy import SelectionParams
+from rfqd_jax.selection.policy import Selection, SelectionParams
 from rfqd_jax.selection.recovery import recover
 from rfqd_jax.sharding import first_device, leading_sharding, mesh_from_config, replicate
 from rfqd_jax.state import STATE_DIM
@@ -379,6 +382,10 @@ class Runner:
         """A uniformly random genotype (36,): the random initialisation."""
         return jax.random.uniform(key, (NUM_PARAMS,)), self._not_imagined, "random", True
 
+    def _select(self, pose: Array, cand: CandidateBuffer) -> tuple[Selection, CandidateBuffer, Array, Array]:
+        """The selection policy over ``cand``: its choice, the buffer without it, genotype (36,), disagreement ()."""
+        return choose(pose, cand, self.arrays.real, self.arena, self.selection, self.config.repertoire.novelty_k)
+
     def _choose(self, pose: Array, keys: tuple[PRNGKey, ...]) -> tuple[Array, Array, str, bool]:
         """Genotype (36,), its predicted disagreement, the mode, and whether it may be archived."""
         cfg = self.config
@@ -396,7 +403,8 @@ class Runner:
         if initialising:
             return self._random(keys[0])
         any_candidate = bool(now["any_candidate"])
-        if not any_candidate:
+        refilled = not any_candidate
+        if refilled:
             self._refill(keys[1])
             any_candidate = bool(jnp.any(self.arrays.candidates.mask))
         cand = self.arrays.candidates
@@ -404,9 +412,14 @@ class Runner:
             self.counters.empty_imagination += 1
             return ask(keys[0], self.arrays.real, cfg.variation)[0], self._not_imagined, "variation", True
         if algorithm == "rf_qd":
-            chosen, cand, params, disagreement = choose(
-                pose, cand, self.arrays.real, self.arena, self.selection, cfg.repertoire.novelty_k
-            )
+            chosen, cand, params, disagreement = self._select(pose, cand)
+            if bool(chosen.fallback) and cfg.selection.refill_on_fallback and not refilled:
+                kept = self.arrays.candidates
+                self._refill(keys[1])  # keys[1] refills an empty buffer, which this step did not
+                if bool(jnp.any(self.arrays.candidates.mask)):
+                    chosen, cand, params, disagreement = self._select(pose, self.arrays.candidates)
+                else:  # imagination found nothing new: the old buffer and its choice stand
+                    self.arrays = self.arrays.replace(candidates=kept)
             if bool(chosen.fallback):
                 self.counters.fallbacks += 1
                 if cfg.selection.fallback == "recovery":

@@ -14,8 +14,9 @@ depends on a seed's own state is decided per seed with masks, never with a Pytho
   a collision), the selection policy, the variation offspring (empty imagination) and DA-QD's
   uniform pick are all computed for every seed, and ``jnp.where`` on the seed's mode picks one;
 * refill: when ANY seed needs a refill (it is in the candidate branch with an empty
-  buffer), QD in imagination runs vmapped for ALL seeds with their own keys and only the
-  seeds that needed it take the new buffer; the others keep theirs. The vmapped
+  buffer, or with ``selection.refill_on_fallback`` no passing candidate), QD in imagination
+  runs vmapped for ALL seeds with their own keys and only the seeds that needed it take the
+  new buffer; the others keep theirs. The vmapped
   ``while_loop`` runs until the slowest seed is done, each seed's carry frozen once its own
   condition fails, so a seed's imagined repertoire is the one it would get alone;
 * retraining: :func:`train_seeds` runs ``training.train``'s early stopping per seed on
@@ -312,22 +313,41 @@ class BatchedRunner:
             return _init_choice(keys[:, 0], a.real, poses, self.arena, recovering)
         needed = ~recovering & ~now["any_candidate"]
         if needed.any():
-            candidates, generations = _refill(
-                keys[:, 1], self.arrays, needed, self.setup, cfg.imagination.candidate_capacity
-            )
-            self.arrays = self.arrays.replace(candidates=candidates)
-            for c, refilled, gens in zip(self.counters, needed, np.asarray(generations)):
-                c.refills += int(refilled)
-                c.imagined_generations += int(gens)
-        choice, candidates = _candidate_choice(
-            keys[:, 0], self.arrays, poses, self.arena, self.selection, recovering,
+            self.arrays = self.arrays.replace(candidates=self._refill_seeds(keys[:, 1], needed))
+        choice, candidates = self._choice(keys[:, 0], poses, recovering)
+        if cfg.selection.refill_on_fallback:
+            # Runner._choose's second chance, per seed: a seed with no passing candidate that
+            # did not refill this step refills and selects again, unless imagination found nothing
+            again = np.asarray(choice.fallback) & ~needed
+            if again.any():
+                kept = self.arrays.candidates
+                refilled = self._refill_seeds(keys[:, 1], again)
+                retry = again & np.asarray(jnp.any(refilled.mask, axis=-1))
+                self.arrays = self.arrays.replace(candidates=where_seeds(retry, refilled, kept))
+                second, second_candidates = self._choice(keys[:, 0], poses, recovering)
+                choice = where_seeds(retry, second, choice)
+                candidates = where_seeds(retry, second_candidates, candidates)
+        self.arrays = self.arrays.replace(candidates=candidates)
+        return choice
+
+    def _refill_seeds(self, keys: PRNGKey, needed: np.ndarray) -> CandidateBuffer:
+        """The candidate buffers with the ``needed`` (S,) seeds' refilled by imagination; counts them."""
+        candidates, generations = _refill(keys, self.arrays, needed, self.setup, self.config.imagination.candidate_capacity)
+        for c, refilled, gens in zip(self.counters, needed, np.asarray(generations)):
+            c.refills += int(refilled)
+            c.imagined_generations += int(gens)
+        return candidates
+
+    def _choice(self, keys: PRNGKey, poses: Array, recovering: np.ndarray) -> tuple[Choice, CandidateBuffer]:
+        """:func:`_candidate_choice` over the current buffers."""
+        cfg = self.config
+        return _candidate_choice(
+            keys, self.arrays, poses, self.arena, self.selection, recovering,
             algorithm=cfg.loop.algorithm,
             recovery_fallback=cfg.selection.fallback == "recovery",
             novelty_k=cfg.repertoire.novelty_k,
             variation=cfg.variation,
         )
-        self.arrays = self.arrays.replace(candidates=candidates)
-        return choice
 
     def _retrain(self, keys: PRNGKey) -> None:
         arrays = self.arrays

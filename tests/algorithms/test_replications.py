@@ -89,6 +89,26 @@ def test_rf_qd_batched_equals_sequential_runs():
     ]
 
 
+def test_refill_on_fallback_refills_where_the_run_would_fall_back_and_batched_equals_sequential():
+    """The runs agree with the plain ones up to their first fallback, where they refill instead."""
+    plain_config = _config("rf_qd", "arena.beta=0.1")
+    config = _config("rf_qd", "arena.beta=0.1", "selection.refill_on_fallback=true")
+    plain, option = Runner(replace(plain_config, seed=0)), Runner(replace(config, seed=0))
+    for _ in range(EVALUATIONS):
+        a, b = plain.step(), option.step()
+        if a["fallbacks"] > 0:
+            break
+        assert a == b
+    assert a["fallbacks"] == 1, "the plain run never fell back"
+    assert b["refills"] == a["refills"] + 1  # a refill where the plain run fell back
+    # the batch axis follows the same per-seed rule
+    sequential, runners = zip(*(_sequential(config, s) for s in SEEDS))
+    batched = BatchedRunner(config, SEEDS)
+    rows = [batched.step() for _ in range(EVALUATIONS)]
+    _assert_same_rows(rows, list(sequential))
+    _assert_same_archives(batched, list(runners))
+
+
 def test_vanilla_qd_batched_equals_sequential_runs_bit_for_bit():
     config = _config("vanilla_qd")
     sequential, runners = zip(*(_sequential(config, s) for s in SEEDS))
