@@ -2,8 +2,9 @@
 
 The paper's Algorithm 1 takes the argmax over the safe candidates and is silent when there are
 none. ``selection.fallback = safest`` runs the candidate of highest predicted epsilon (Table 1's
-RF-QD); ``recovery`` runs the recovery policy instead. Both on Table 1's setting (circle r = 2 m,
-gradient-contextual constraint, novelty prioritisation).
+RF-QD); ``recovery`` runs the recovery policy instead; ``selection.refill_on_fallback`` first
+refills the candidate buffer by imagination and selects again, then runs the safest. All on
+Table 1's setting (circle r = 2 m, gradient-contextual constraint, novelty prioritisation).
 
     python experiments/fallback.py                       # 10 seeds x 10,000 evaluations
     python experiments/fallback.py --budget 500 --seeds 5 --tag _cpu500 model.hidden_sizes=[64,64] model.model_step=10
@@ -25,7 +26,11 @@ import numpy as np  # noqa: E402
 
 from common import CONFIGS, arguments, budget_line, curves_figure, final, mean_std, metrics, run_grid, write_table  # noqa: E402
 
-VARIANTS = {"rf_qd": "safest", "rf_qd_fallback_recovery": "recovery"}  # run directory -> selection.fallback
+VARIANTS = {  # run directory -> (label, overrides beside loop.algorithm=rf_qd)
+    "rf_qd": ("safest", []),
+    "rf_qd_fallback_recovery": ("recovery", ["selection.fallback=recovery"]),
+    "rf_qd_refill_on_fallback": ("refill_then_safest", ["selection.refill_on_fallback=true"]),
+}
 KEYS = ("steps_outside", "resets", "recovery_steps", "fallbacks", "qd_score", "coverage")
 
 
@@ -39,7 +44,7 @@ def exits_after_fallback(run_dir: Path, budget: int) -> int:
 
 def main() -> None:
     args = arguments(__doc__.split("\n\n")[0], default_budget=10_000)
-    variants = {name: ["loop.algorithm=rf_qd", f"selection.fallback={fb}"] for name, fb in VARIANTS.items()}
+    variants = {name: ["loop.algorithm=rf_qd", *extra] for name, (_, extra) in VARIANTS.items()}
     runs = run_grid(CONFIGS / "table1.yaml", variants, args)
     lines = [
         budget_line(args),
@@ -51,7 +56,7 @@ def main() -> None:
         writer = csv.writer(fh)
         writer.writerow(["fallback", "seed", *KEYS, "exits_after_fallback"])
         for name, dirs in runs.items():
-            fb = VARIANTS[name]
+            fb = VARIANTS[name][0]
             cols = {k: final(dirs, k, args.budget) for k in KEYS}
             after = np.array([exits_after_fallback(d, args.budget) for d in dirs], dtype=float)
             for s in range(len(dirs)):
@@ -61,7 +66,7 @@ def main() -> None:
                 f"| {mean_std(cols['recovery_steps'])} | {mean_std(cols['fallbacks'])} | {mean_std(cols['qd_score'])} "
                 f"| {mean_std(100 * cols['coverage'])} |"
             )
-    labels = {name: f"fallback = {fb}" for name, fb in VARIANTS.items()}
+    labels = {name: f"fallback = {fb}" for name, (fb, _) in VARIANTS.items()}
     curves_figure(runs, ("steps_outside", "qd_score"), labels, args.budget, args.results / f"fallback{args.tag}.png")
     write_table(args, "fallback", lines)
 

@@ -150,7 +150,9 @@ def test_fallback_script_reuses_table1s_rf_qd_runs_and_runs_the_recovery_fallbac
     assert [p.stat().st_mtime_ns for p in logs] == stamps  # Table 1's RF-QD is the "safest" variant, not run again
     assert "finished rf_qd_fallback_recovery seed 1" in proc.stdout and "finished rf_qd seed" not in proc.stdout
     rows = list(csv.DictReader((per_seed_sweep / "results" / "fallback_t.csv").open()))
-    assert [(r["fallback"], r["seed"]) for r in rows] == [("safest", "0"), ("safest", "1"), ("recovery", "0"), ("recovery", "1")]
+    assert [(r["fallback"], r["seed"]) for r in rows] == [
+        (fb, s) for fb in ("safest", "recovery", "refill_then_safest") for s in ("0", "1")
+    ]
     assert all(float(r["exits_after_fallback"]) <= float(r["steps_outside"]) for r in rows)
     assert (per_seed_sweep / "results" / "fallback_t.png").stat().st_size > 10_000
     assert "| recovery |" in (per_seed_sweep / "results" / "fallback_t.md").read_text()
