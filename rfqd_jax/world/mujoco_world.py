@@ -43,8 +43,8 @@ class MujocoWorld:
     reset-free run can go on from a physical state.
 
     Without obstacles or an observer a behaviour's physics steps run in one call to MuJoCo's
-    ``rollout`` (C, no Python per step; bit for bit the same as stepping here, and ~1.5x faster);
-    with obstacles each step is checked for contact, so those step one by one.
+    ``rollout`` (C, no Python per step: bit for bit the same as stepping here, ~1.1x faster on
+    a 2-core CPU); with obstacles each step is checked for contact, so those step one by one.
 
     Its small jitted helpers (gait targets, outcome summary, pose) run on the host CPU, next to
     the simulator: on a GPU machine each would otherwise pay a dispatch and two transfers per
