@@ -16,9 +16,9 @@ depends on a seed's own state is decided per seed with masks, never with a Pytho
 * refill: when ANY seed needs a refill (it is in the candidate branch with an empty
   buffer, or with ``selection.refill_on_fallback`` no passing candidate), QD in imagination
   runs vmapped for ALL seeds with their own keys and only the seeds that needed it take the
-  new buffer; the others keep theirs. The vmapped
-  ``while_loop`` runs until the slowest seed is done, each seed's carry frozen once its own
-  condition fails, so a seed's imagined repertoire is the one it would get alone;
+  new buffer; the others keep theirs. The vmapped ``while_loop`` runs until the slowest seed
+  is done, each seed's carry frozen once its own condition fails, so a seed's imagined
+  repertoire is the one it would get alone;
 * retraining: :func:`train_seeds` runs ``training.train``'s early stopping per seed on
   vmapped epochs; a stopped seed keeps its best weights while the others go on;
 * resets: only the seeds whose reset rule fires are put back (C backend: that world's
