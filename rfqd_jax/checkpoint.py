@@ -27,7 +27,7 @@ import orbax.checkpoint as ocp
 from rfqd_jax.algorithms.counters import Counters
 from rfqd_jax.algorithms.loop import LoopArrays, Runner
 from rfqd_jax.algorithms.replications import BatchedRunner
-from rfqd_jax.config import config_to_dict
+from rfqd_jax.config import ConfigError, config_from_dict, config_to_dict
 from rfqd_jax.model.replay_buffer import ReplayBuffer, init_buffer
 
 
@@ -242,7 +242,7 @@ def _check_belongs(python: dict[str, Any], runner: AnyRunner, allow_config_chang
         raise CheckpointError(f"the checkpoint holds seeds {found}, not {runner.seeds}")
     if not batched and "seeds" in python:
         raise CheckpointError(f"the checkpoint holds batched replications of seeds {python['seeds']}")
-    saved = _what_it_computes(python["config"])
+    saved = _what_it_computes(_with_defaults(python["config"]))
     current = _what_it_computes(json.loads(json.dumps(config_to_dict(runner.config))))
     if saved != current and not allow_config_change:
         changed = sorted(_diff(saved, current))
@@ -256,6 +256,19 @@ BOOKKEEPING = ("budget", "log_every", "checkpoint_every", "keep_checkpoints", "r
 """``loop`` keys that decide when a run stops, logs and saves, and where, never what it computes:
 a resume may change them (``loop.budget=20000`` extends a finished run exactly as a run begun
 with that budget would have gone on)."""
+
+
+def _with_defaults(saved: dict[str, Any]) -> dict[str, Any]:
+    """A checkpoint's config with the keys added since it was written at their defaults.
+
+    A new key's default is the behaviour before it (e.g. ``selection.refill_on_fallback``), so
+    a run begun before the key existed resumes; a saved config that no longer validates (a key
+    since removed) is compared as it is, and the difference is reported.
+    """
+    try:
+        return json.loads(json.dumps(config_to_dict(config_from_dict(saved))))
+    except ConfigError:
+        return saved
 
 
 def _what_it_computes(config: dict[str, Any]) -> dict[str, Any]:

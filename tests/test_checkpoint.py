@@ -94,6 +94,28 @@ def test_resume_with_another_config_is_refused(tmp_path: Path):
     assert store.restore(other, allow_config_change=True).evaluation == 1
 
 
+def test_a_checkpoint_older_than_a_config_key_resumes_with_its_default(tmp_path: Path, monkeypatch):
+    """A checkpoint written before ``selection.refill_on_fallback`` existed resumes; setting the key on is a change."""
+    import rfqd_jax.checkpoint as checkpoint
+
+    runner = _runner()
+    runner.step()
+    written = checkpoint._python_state
+
+    def without_the_key(r):
+        state = written(r)
+        del state["config"]["selection"]["refill_on_fallback"]
+        return state
+
+    monkeypatch.setattr(checkpoint, "_python_state", without_the_key)
+    store = RunCheckpoints(tmp_path, keep=1)
+    store.save(runner)
+    monkeypatch.undo()
+    assert store.restore(_runner()).evaluation == 1
+    with pytest.raises(CheckpointError, match=r"changed: selection.refill_on_fallback\)"):
+        store.restore(_runner("selection.refill_on_fallback=true"))
+
+
 def test_a_finished_run_resumed_with_a_larger_budget_goes_on_as_one_begun_with_it(tmp_path: Path):
     short = _runner("loop.budget=12", "loop.log_every=3")
     for _ in range(12):
