@@ -8,6 +8,7 @@ import pytest
 
 from rfqd_jax.algorithms.loop import Runner
 from rfqd_jax.algorithms.replications import BatchedRunner
+from rfqd_jax import checkpoint
 from rfqd_jax.checkpoint import CheckpointError, RunCheckpoints
 from rfqd_jax.config import load_config
 
@@ -96,8 +97,6 @@ def test_resume_with_another_config_is_refused(tmp_path: Path):
 
 def test_a_checkpoint_older_than_a_config_key_resumes_with_its_default(tmp_path: Path, monkeypatch):
     """A checkpoint written before ``selection.refill_on_fallback`` existed resumes; setting the key on is a change."""
-    import rfqd_jax.checkpoint as checkpoint
-
     runner = _runner()
     runner.step()
     written = checkpoint._python_state
