@@ -27,7 +27,7 @@ import orbax.checkpoint as ocp
 from rfqd_jax.algorithms.counters import Counters
 from rfqd_jax.algorithms.loop import LoopArrays, Runner
 from rfqd_jax.algorithms.replications import BatchedRunner
-from rfqd_jax.config import ConfigError, config_from_dict, config_to_dict
+from rfqd_jax.config import Config, ConfigError, config_from_dict, config_to_dict
 from rfqd_jax.model.replay_buffer import ReplayBuffer, init_buffer
 
 
@@ -243,7 +243,7 @@ def _check_belongs(python: dict[str, Any], runner: AnyRunner, allow_config_chang
     if not batched and "seeds" in python:
         raise CheckpointError(f"the checkpoint holds batched replications of seeds {python['seeds']}")
     saved = _what_it_computes(_with_defaults(python["config"]))
-    current = _what_it_computes(json.loads(json.dumps(config_to_dict(runner.config))))
+    current = _what_it_computes(_as_saved(runner.config))
     if saved != current and not allow_config_change:
         changed = sorted(_diff(saved, current))
         raise CheckpointError(
@@ -266,9 +266,14 @@ def _with_defaults(saved: dict[str, Any]) -> dict[str, Any]:
     since removed) is compared as it is, and the difference is reported.
     """
     try:
-        return json.loads(json.dumps(config_to_dict(config_from_dict(saved))))
+        return _as_saved(config_from_dict(saved))
     except ConfigError:
         return saved
+
+
+def _as_saved(config: Config) -> dict[str, Any]:
+    """``config`` as a checkpoint holds it: the JSON round trip of its mapping (lists, not tuples)."""
+    return json.loads(json.dumps(config_to_dict(config)))
 
 
 def _what_it_computes(config: dict[str, Any]) -> dict[str, Any]:
