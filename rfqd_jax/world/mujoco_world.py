@@ -62,6 +62,7 @@ class MujocoWorld:
         time_size = mujoco.mj_stateSize(self._model, mujoco.mjtState.mjSTATE_TIME)
         self._qpos = slice(time_size, time_size + self._model.nq)
         self._qvel = slice(self._qpos.stop, self._qpos.stop + self._model.nv)
+        self._full_size = mujoco.mj_stateSize(self._model, _FULL_SPEC)
         self._targets = jax.jit(
             lambda p: target_trajectory(p, self._timing.gait_steps, world.ctrl_dt, controller)
         )
@@ -113,7 +114,7 @@ class MujocoWorld:
         """
         m, d, timing = self._model, self._data, self._timing
         ctrl = np.concatenate([np.zeros((timing.settle_steps, m.nu)), actions]).repeat(timing.substeps, axis=0)
-        start = np.empty(mujoco.mj_stateSize(m, _FULL_SPEC), np.float64)
+        start = np.empty(self._full_size, np.float64)
         mujoco.mj_getState(m, d, start, _FULL_SPEC)
         states, _ = rollout.rollout(m, d, start, ctrl, initial_warmstart=d.qacc_warmstart.copy())
         # states[0, k] follows physics step k + 1; the frames are the states after settling and after each control step
