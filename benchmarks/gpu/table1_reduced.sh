@@ -3,7 +3,9 @@
 # that step the C worlds; 30 runs all of them at once, so a time limit leaves them at about the
 # same evaluation), T1 (the time limit of all of them together, default 530 s), OVERRIDES
 # (KEY=VALUE for every run, e.g. "loop.checkpoint_every=500" so that T1 cuts off less), RUN_ONLY
-# (e.g. "da_qd,rf_qd": only those variants and no tables; Vanilla-QD needs no GPU). Each budget's
+# (e.g. "da_qd,rf_qd": only those variants and no tables; Vanilla-QD needs no GPU), SCRIPT (default
+# table1.py; fallback.py runs its variants on Table 1's config, into the same run directory, e.g.
+# SCRIPT=fallback.py RUN_ONLY=rf_qd_fallback_recovery,rf_qd_refill_on_fallback). Each budget's
 # tables and figures go to results_<budget>/ in $OUT/results.tgz, the run logs to
 # $OUT/runs_<variant>.tar.xz (.gz where xz is missing).
 # The runs stay in /tmp/runs on the machine: a later call on the same warm machine with a larger
@@ -18,7 +20,7 @@ cd experiments
 timeout ${T1:-530} bash -c '
 for budget in ${BUDGETS:-3000}; do
   echo "budget $budget from $(date +%T)"
-  python3 table1.py --jobs ${JOBS:-16} --budget $budget --tag _gpu --runs /tmp/runs --results $OUT/results_$budget ${RUN_ONLY:+--run-only $RUN_ONLY} $OVERRIDES 2>&1 | grep -v -i "warning\|warp" | tail -12
+  python3 ${SCRIPT:-table1.py} --jobs ${JOBS:-16} --budget $budget --tag _gpu --runs /tmp/runs --results $OUT/results_$budget ${RUN_ONLY:+--run-only $RUN_ONLY} $OVERRIDES 2>&1 | grep -v -i "warning\|warp" | tail -12
   echo "budget $budget done $(date +%T)"
 done'
 # at most 8 files of 16 MiB come back: every budget's tables and figures in one tarball, each
