@@ -8,6 +8,7 @@ sequential run to :func:`seed_dir` ``(run_dir, s)``.
 from __future__ import annotations
 
 import csv
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -52,14 +53,24 @@ def read_seeds(run_dir: Path) -> list[int] | None:
 
 
 class MetricsLog:
-    """Appends one row per evaluation to ``metrics.csv`` and scalars to TensorBoard."""
+    """Appends one row per evaluation to ``metrics.csv`` and scalars to TensorBoard.
+
+    A continued run keeps the columns of the file it continues: a column that a later version
+    logs and the run's earlier rows lack is left out of it (warned once), so that the rows stay
+    aligned with the header; a column the file has and a row lacks stays empty.
+    """
 
     def __init__(self, run_dir: Path, fields: list[str]) -> None:
         self._path = run_dir / "metrics.csv"
-        new = not self._path.exists()
+        header = _header(self._path)
+        if header:
+            dropped = [f for f in fields if f not in header]
+            if dropped:
+                print(f"{self._path} predates the columns {', '.join(dropped)}: this run goes on without them", file=sys.stderr)
+            fields = header
         self._file = self._path.open("a", newline="")
-        self._writer = csv.DictWriter(self._file, fieldnames=fields)
-        if new:
+        self._writer = csv.DictWriter(self._file, fieldnames=fields, extrasaction="ignore")
+        if not header:
             self._writer.writeheader()
         self._tb = SummaryWriter(str(run_dir / "tensorboard"))
 
@@ -90,6 +101,14 @@ def read_metrics(run_dir: Path) -> list[dict[str, Any]]:
 
     with (run_dir / "metrics.csv").open() as fh:
         return [{k: parse(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+
+
+def _header(path: Path) -> list[str]:
+    """The column names of the CSV at ``path``; empty if it does not exist or holds nothing yet."""
+    if not path.exists():
+        return []
+    with path.open(newline="") as fh:
+        return next(csv.reader(fh), [])
 
 
 def truncate_metrics(run_dir: Path, evaluation: int) -> None:

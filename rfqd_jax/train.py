@@ -155,7 +155,7 @@ def run(config: Config, progress: bool = True, resume: bool = False, allow_confi
     else:
         checkpoints.save(runner)  # evaluation 0: a run killed before its first checkpoint can still be resumed
     write_config(config, run_dir)
-    log: MetricsLog | None = MetricsLog(run_dir, list(rows[0])) if rows else None
+    log: MetricsLog | None = None  # opened at the first row: its columns are the row's
     stop = _StopRequest()
     bar = tqdm(total=config.loop.budget, initial=runner.counters.evaluations, unit="eval", disable=not progress, dynamic_ncols=True)
     try:

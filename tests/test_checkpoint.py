@@ -96,7 +96,8 @@ def test_resume_with_another_config_is_refused(tmp_path: Path):
 
 
 def test_a_checkpoint_older_than_a_config_key_resumes_with_its_default(tmp_path: Path, monkeypatch):
-    """A checkpoint written before ``selection.refill_on_fallback`` existed resumes; setting the key on is a change."""
+    """A checkpoint written before ``selection.refill_on_fallback`` and the ``fallback_refills``
+    counter existed resumes (the counter from 0); setting the key on is a change."""
     runner = _runner()
     runner.step()
     written = checkpoint._python_state
@@ -104,13 +105,16 @@ def test_a_checkpoint_older_than_a_config_key_resumes_with_its_default(tmp_path:
     def without_the_key(r):
         state = written(r)
         del state["config"]["selection"]["refill_on_fallback"]
+        del state["counters"]["fallback_refills"]
         return state
 
     monkeypatch.setattr(checkpoint, "_python_state", without_the_key)
     store = RunCheckpoints(tmp_path, keep=1)
     store.save(runner)
     monkeypatch.undo()
-    assert store.restore(_runner()).evaluation == 1
+    resumed = _runner()
+    assert store.restore(resumed).evaluation == 1
+    assert resumed.counters.fallback_refills == 0
     with pytest.raises(CheckpointError, match=r"changed: selection.refill_on_fallback\)"):
         store.restore(_runner("selection.refill_on_fallback=true"))
 

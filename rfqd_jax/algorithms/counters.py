@@ -25,6 +25,8 @@ class Counters:
         refills: candidate-buffer refills by QD in imagination.
         imagined_generations: imagined generations run in total.
         empty_imagination: refills that produced no candidate (a variation offspring ran instead).
+        fallback_refills: refills of a buffer that still held candidates, none passing the safety
+            constraint (``selection.refill_on_fallback``); counted in ``refills`` too.
     """
 
     evaluations: int = 0
@@ -41,6 +43,7 @@ class Counters:
     refills: int = 0
     imagined_generations: int = 0
     empty_imagination: int = 0
+    fallback_refills: int = 0
 
     def as_dict(self) -> dict[str, int]:
         """Plain mapping for logs and JSON."""

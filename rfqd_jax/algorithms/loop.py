@@ -416,6 +416,7 @@ class Runner:
             if bool(chosen.fallback) and cfg.selection.refill_on_fallback and not refilled:
                 kept = self.arrays.candidates
                 self._refill(keys[1])  # keys[1] refills an empty buffer, which this step did not
+                self.counters.fallback_refills += 1
                 if bool(jnp.any(self.arrays.candidates.mask)):
                     chosen, cand, params, disagreement = self._select(pose, self.arrays.candidates)
                 else:  # imagination found nothing new: the old buffer and its choice stand

@@ -322,6 +322,8 @@ class BatchedRunner:
             if again.any():
                 kept = self.arrays.candidates
                 refilled = self._refill_seeds(keys[:, 1], again)
+                for c, fell_back in zip(self.counters, again):
+                    c.fallback_refills += int(fell_back)
                 retry = again & np.asarray(jnp.any(refilled.mask, axis=-1))
                 self.arrays = self.arrays.replace(candidates=where_seeds(retry, refilled, kept))
                 second, second_candidates = self._choice(keys[:, 0], poses, recovering)

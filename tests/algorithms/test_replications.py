@@ -101,6 +101,7 @@ def test_refill_on_fallback_refills_where_the_run_would_fall_back_and_batched_eq
         assert a == b
     assert a["fallbacks"] == 1, "the plain run never fell back"
     assert b["refills"] == a["refills"] + 1  # a refill where the plain run fell back
+    assert (a["fallback_refills"], b["fallback_refills"]) == (0, 1)
     # the batch axis follows the same per-seed rule
     sequential, runners = zip(*(_sequential(config, s) for s in SEEDS))
     batched = BatchedRunner(config, SEEDS)

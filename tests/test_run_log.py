@@ -1,0 +1,47 @@
+"""metrics.csv: a run continued over a log of an earlier version keeps that log's columns."""
+
+import csv
+from pathlib import Path
+
+import pytest
+
+from rfqd_jax.config import load_config
+from rfqd_jax.run_log import read_metrics
+from rfqd_jax.train import run, run_batched
+from tests.test_checkpoint import TINY
+
+NEW_COLUMN = "fallback_refills"  # a counter added after runs had been logged without it
+
+
+def _drop_column(path: Path, column: str) -> None:
+    """Rewrite the CSV at ``path`` without ``column``, as a version that did not log it wrote it."""
+    with path.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    fields = [f for f in rows[0] if f != column]
+    with path.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=fields, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+@pytest.mark.parametrize("seeds", [None, [0, 1]], ids=["sequential", "batched"])
+def test_a_run_resumed_over_an_older_log_goes_on_in_its_columns(tmp_path: Path, seeds: list[int] | None, capsys):
+    """The resumed rows line up with the old header, value for value as an uninterrupted run's."""
+
+    def go(name: str, budget: int, resume: bool = False) -> list[Path]:
+        config = load_config(overrides=TINY + ["loop.algorithm=vanilla_qd", f"loop.budget={budget}", f"loop.run_dir={tmp_path / name}"])
+        if seeds is None:
+            return [run(config, progress=False, resume=resume)]
+        run_dir = run_batched(config, seeds, progress=False, resume=resume)
+        return [run_dir / f"seed{s}" for s in seeds]
+
+    reference = go("reference", 10)
+    old = go("old", 6)
+    for d in old:
+        _drop_column(d / "metrics.csv", NEW_COLUMN)
+    resumed = go("old", 10, resume=True)
+    assert f"predates the columns {NEW_COLUMN}" in capsys.readouterr().err
+    for d, ref in zip(resumed, reference):
+        rows, expected = read_metrics(d), read_metrics(ref)
+        assert NEW_COLUMN in expected[0] and len(rows) == 10
+        assert rows == [{k: v for k, v in row.items() if k != NEW_COLUMN} for row in expected]
