@@ -31,7 +31,7 @@ VARIANTS = {  # run directory -> (label, overrides beside loop.algorithm=rf_qd)
     "rf_qd_fallback_recovery": ("recovery", ["selection.fallback=recovery"]),
     "rf_qd_refill_on_fallback": ("refill_then_safest", ["selection.refill_on_fallback=true"]),
 }
-KEYS = ("steps_outside", "resets", "recovery_steps", "fallbacks", "qd_score", "coverage")
+KEYS = ("steps_outside", "resets", "recovery_steps", "fallbacks", "refills", "fallback_refills", "qd_score", "coverage")
 
 
 def exits_after_fallback(run_dir: Path, budget: int) -> int:
@@ -49,8 +49,8 @@ def main() -> None:
     lines = [
         budget_line(args),
         "",
-        "| fallback | steps outside | of them after a fallback | resets | recovery steps | fallbacks | QD-score | coverage (%) |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| fallback | steps outside | of them after a fallback | resets | recovery steps | fallbacks | refills | of them at a fallback | QD-score | coverage (%) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     with open(args.results / f"fallback{args.tag}.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
@@ -63,7 +63,8 @@ def main() -> None:
                 writer.writerow([fb, s, *(cols[k][s] for k in KEYS), after[s]])
             lines.append(
                 f"| {fb} | {mean_std(cols['steps_outside'])} | {mean_std(after)} | {mean_std(cols['resets'])} "
-                f"| {mean_std(cols['recovery_steps'])} | {mean_std(cols['fallbacks'])} | {mean_std(cols['qd_score'])} "
+                f"| {mean_std(cols['recovery_steps'])} | {mean_std(cols['fallbacks'])} | {mean_std(cols['refills'])} "
+                f"| {mean_std(cols['fallback_refills'])} | {mean_std(cols['qd_score'])} "
                 f"| {mean_std(100 * cols['coverage'])} |"
             )
     labels = {name: f"fallback = {fb}" for name, (fb, _) in VARIANTS.items()}

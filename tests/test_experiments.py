@@ -154,6 +154,9 @@ def test_fallback_script_reuses_table1s_rf_qd_runs_and_runs_the_recovery_fallbac
         (fb, s) for fb in ("safest", "recovery", "refill_then_safest") for s in ("0", "1")
     ]
     assert all(float(r["exits_after_fallback"]) <= float(r["steps_outside"]) for r in rows)
+    # only refill_then_safest refills at a fallback, and each of those refills is a refill
+    assert all(float(r["fallback_refills"]) == 0 for r in rows if r["fallback"] != "refill_then_safest")
+    assert all(float(r["fallback_refills"]) <= float(r["refills"]) for r in rows)
     assert (per_seed_sweep / "results" / "fallback_t.png").stat().st_size > 10_000
     assert "| recovery |" in (per_seed_sweep / "results" / "fallback_t.md").read_text()
 
