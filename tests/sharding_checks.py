@@ -17,13 +17,10 @@ import numpy as np
 
 from rfqd_jax.algorithms import loop
 from rfqd_jax.algorithms.imagined_qd import ImaginationSetup, imagined_repertoire, predict
-from rfqd_jax.algorithms.loop import Runner, init_arrays
+from rfqd_jax.algorithms.loop import Runner
 from rfqd_jax.algorithms.replications import BatchedRunner
 from rfqd_jax.config import Config, ConfigError, load_config
-from rfqd_jax.model.training import init_model_state
-from rfqd_jax.qd.repertoire import add
 from rfqd_jax.sharding import AXIS, leading_sharding, make_mesh, mesh_from_config, process_seeds, shard_leading
-from rfqd_jax.state import STATE_DIM
 from tests.helpers import compile_count
 from tests.test_checkpoint import TINY
 
@@ -54,42 +51,49 @@ def _raises_config_error(fn: object, match: str) -> None:
 
 
 def check_imagination() -> None:
-    """A candidate batch split over 4 devices predicts bit for bit what one device does."""
+    """A candidate batch split over 4 devices predicts what one device does; the loop runs the same.
+
+    Each device predicts its quarter bit for bit as one device predicts a batch of that size.
+    Against one device's prediction of the whole batch the split agrees up to rounding only:
+    XLA's CPU kernels may round a batch of 64 differently from four of 16 (on some CPUs they
+    do not). The model is the one a real run trained, so that imagined gaits stay in the arena.
+    """
     assert jax.device_count() == 4
     mesh = make_mesh(4)
     assert mesh.devices.size == 4 and make_mesh(2).devices.size == 2
     _raises_config_error(lambda: make_mesh(5), "parallel.devices: 5 requested")
+    # the sequential loop with parallel.devices=4 shards its imagination and runs the same
+    rows, runners = {}, {}
+    for devices in (1, 4):
+        runners[devices] = Runner(_config("arena.beta=0.1", f"parallel.devices={devices}"))
+        rows[devices] = [runners[devices].step() for _ in range(10)]
+    assert runners[4].setup.batch_sharding is not None and rows[4][-1]["refills"] == 1
+    assert rows[4] == rows[1]
+    trained = jax.tree_util.tree_map(jnp.asarray, jax.device_get(runners[1].arrays))  # on no device in particular
+    model_state, real, start = trained.model_state, trained.real, trained.start_state
     config = _config("imagination.batch_size=64", "imagination.max_generations=3", "imagination.num_added=1000")
-    arrays = init_arrays(config)
-    model_state = init_model_state(jax.random.key(3), config.model)
-    start = jnp.zeros(STATE_DIM).at[0].set(0.13).at[3].set(1.0)
-    params = jax.random.uniform(jax.random.key(1), (64, 36))
     assert mesh_from_config(config.parallel) is None  # parallel.devices defaults to 1: nothing placed
     plain, split = ImaginationSetup.from_config(config), ImaginationSetup.from_config(config, leading_sharding(mesh))
-    expected = predict(model_state, params, start, plain)
+    params = jax.random.uniform(jax.random.key(1), (64, 36))
     got = predict(model_state, shard_leading(params, mesh), start, plain)
     _assert_split(got.final_pose, 4)
-    for a, b in zip(jax.tree_util.tree_leaves(expected), jax.tree_util.tree_leaves(got)):
+    blocks = [predict(model_state, params[16 * d : 16 * (d + 1)], start, plain) for d in range(4)]
+    whole = predict(model_state, params, start, plain)
+    joined = jax.tree_util.tree_map(lambda *quarters: jnp.concatenate(quarters), *blocks)
+    for a, b, c in zip(*(jax.tree_util.tree_leaves(p) for p in (got, joined, whole))):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    # QD in imagination with the offspring constrained to the mesh: the same repertoire
-    genotypes = jax.random.uniform(jax.random.key(7), (16, 36))
-    seeded = predict(model_state, genotypes, start, plain)
-    extras = {"disagreement": seeded.disagreement, "local_end_pose": seeded.final_pose}
-    real = add(arrays.real, genotypes, seeded.descriptor, seeded.fitness, extras, seeded.valid)[0]
+        np.testing.assert_allclose(np.asarray(a, float), np.asarray(c, float), rtol=1e-4, atol=1e-4)
+    # QD in imagination with the offspring constrained to the mesh: the same repertoire, its
+    # fitnesses up to the rounding above
     ref = imagined_repertoire(jax.random.key(5), real, model_state, start, plain)
     out = imagined_repertoire(jax.random.key(5), real, model_state, start, split)
-    assert int(ref[2]) == 3 and int(ref[1]) > 0
-    for a, b in zip(jax.tree_util.tree_leaves(ref), jax.tree_util.tree_leaves(out)):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert int(ref[2]) == int(out[2]) == 3 and int(ref[1]) == int(out[1]) > 0
+    filled = np.isfinite(np.asarray(ref[0].fitnesses))
+    np.testing.assert_array_equal(filled, np.isfinite(np.asarray(out[0].fitnesses)))
+    np.testing.assert_array_equal(np.asarray(ref[0].genotypes), np.asarray(out[0].genotypes))
+    np.testing.assert_allclose(np.asarray(ref[0].fitnesses)[filled], np.asarray(out[0].fitnesses)[filled], rtol=1e-4, atol=1e-4)
     text = imagined_repertoire.lower(jax.random.key(5), real, model_state, start, split).as_text()
     assert "sharding_constraint" in text or "Sharding" in text
-    # the sequential loop with parallel.devices=4 shards its imagination and runs the same
-    rows = {}
-    for devices in (1, 4):
-        runner = Runner(_config("arena.beta=0.1", f"parallel.devices={devices}"))
-        rows[devices] = [runner.step() for _ in range(10)]
-    assert runner.setup.batch_sharding is not None and rows[4][-1]["refills"] == 1
-    assert rows[4] == rows[1]
 
 
 def _batched(devices: int, steps: int, *extra: str) -> tuple[BatchedRunner, list[list[dict]]]:
