@@ -157,6 +157,27 @@ def test_batched_restore_continues_exactly(tmp_path: Path):
     np.testing.assert_array_equal(np.asarray(fresh.world.poses()), np.asarray(runner.world.poses()))
 
 
+MJX = ["world.backend=mjx", "loop.algorithm=vanilla_qd", "loop.random_init=3", "arena.radius=0.4"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("batched", [False, True], ids=["sequential", "batched"])
+def test_an_mjx_run_restores_and_continues_exactly(tmp_path: Path, batched: bool):
+    """The MJX data, size-zero leaves included (orbax saves none), round-trips through a checkpoint."""
+    make = (lambda: _batched(*MJX)) if batched else (lambda: _runner(*MJX))
+    runner = make()
+    for _ in range(4):
+        runner.step()
+    store = RunCheckpoints(tmp_path, keep=1)
+    store.save(runner)
+    expected = [runner.step() for _ in range(3)]
+    fresh = make()
+    assert store.restore(fresh).evaluation == 4
+    assert [fresh.step() for _ in range(3)] == expected
+    poses = (lambda r: r.world.poses()) if batched else (lambda r: r.world.pose)
+    np.testing.assert_array_equal(np.asarray(poses(fresh)), np.asarray(poses(runner)))
+
+
 def test_batched_checkpoint_of_other_seeds_or_a_single_run_is_refused(tmp_path: Path):
     runner = _batched()
     runner.step()

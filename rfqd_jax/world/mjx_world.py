@@ -119,6 +119,26 @@ class _MjxBackend:
         return self.put(data.replace(time=jnp.asarray(data.time, jnp.float32)))
 
 
+def data_state(data: mjx.Data) -> dict[str, np.ndarray]:
+    """The leaves of an MJX data pytree as numpy arrays, by their path (``qpos``, ``_impl__contact__dist``).
+
+    Leaves of size zero (``act`` of a model without actuator states, ``contact`` of a scene
+    without contacts) are left out: orbax saves no array of size zero, and they hold no data.
+    """
+    leaves = jax.tree_util.tree_flatten_with_path(data)[0]
+    return {_leaf_name(path): np.asarray(leaf) for path, leaf in leaves if np.size(leaf)}
+
+
+def data_from_state(state: dict[str, np.ndarray], like: mjx.Data) -> mjx.Data:
+    """The MJX data of :func:`data_state` ``state``: its arrays in the pytree of ``like`` (size-zero leaves from ``like``)."""
+    return jax.tree_util.tree_map_with_path(lambda path, leaf: state.get(_leaf_name(path), leaf), like)
+
+
+def _leaf_name(path: tuple[Any, ...]) -> str:
+    """``_impl__contact__dist``: no dots, which orbax uses to join the names of a saved tree."""
+    return "__".join(str(getattr(k, "name", getattr(k, "key", getattr(k, "idx", k)))) for k in path)
+
+
 class MjxWorld:
     """A :class:`~rfqd_jax.world.base.World` for one robot on MJX (sequential loop)."""
 
@@ -141,12 +161,12 @@ class MjxWorld:
         return result
 
     def get_state(self) -> dict[str, Any]:
-        """The whole MJX data pytree as numpy arrays."""
-        return {"mjx_data": jax.tree_util.tree_map(np.asarray, self._data)}
+        """The MJX data as :func:`data_state` arrays."""
+        return {"mjx_data": data_state(self._data)}
 
     def set_state(self, saved: dict[str, Any]) -> None:
         """Restore :meth:`get_state`."""
-        self._data = self._backend.put(jax.tree_util.tree_map(np.asarray, saved["mjx_data"]))
+        self._data = self._backend.put(data_from_state(saved["mjx_data"], self._data))
 
 
 class MjxBatchWorld:

@@ -24,7 +24,7 @@ from rfqd_jax.sharding import shard_by_axes, shard_leading
 from rfqd_jax.state import pose_from_qpos
 from rfqd_jax.types import Array
 from rfqd_jax.world.base import BehaviourResult
-from rfqd_jax.world.mjx_world import _MjxBackend, execute_behaviour
+from rfqd_jax.world.mjx_world import _MjxBackend, data_from_state, data_state, execute_behaviour
 from rfqd_jax.world.mujoco_world import MujocoWorld
 from rfqd_jax.world.scene import Scene, build_scene
 from rfqd_jax.world.timing import BehaviourTiming
@@ -152,14 +152,13 @@ class MjxSeedWorlds:
         self.data = where_seeds(jnp.asarray(mask), self._reset_data, self.data)
 
     def get_state(self) -> dict[str, Any]:
-        """The stacked MJX data pytree as numpy arrays."""
-        return {"mjx_data": jax.tree_util.tree_map(np.asarray, self.data)}
+        """The stacked MJX data as :func:`~rfqd_jax.world.mjx_world.data_state` arrays (leading seed axis)."""
+        return {"mjx_data": data_state(self.data)}
 
     def set_state(self, state: dict[str, Any]) -> None:
         """Restore :meth:`get_state`, each leaf placed like the reset data (split over the mesh)."""
-        self.data = jax.tree_util.tree_map(
-            lambda saved, ref: jax.device_put(np.asarray(saved), ref.sharding), state["mjx_data"], self._reset_data
-        )
+        saved = data_from_state(state["mjx_data"], self._reset_data)
+        self.data = jax.tree_util.tree_map(lambda leaf, ref: jax.device_put(np.asarray(leaf), ref.sharding), saved, self._reset_data)
 
 
 def make_seed_worlds(config: Config, seed_arenas: list[arenas.Arena], mesh: Mesh | None = None) -> SeedWorlds:
