@@ -176,6 +176,10 @@ def test_an_mjx_run_restores_and_continues_exactly(tmp_path: Path, batched: bool
     assert [fresh.step() for _ in range(3)] == expected
     poses = (lambda r: r.world.poses()) if batched else (lambda r: r.world.pose)
     np.testing.assert_array_equal(np.asarray(poses(fresh)), np.asarray(poses(runner)))
+    saved = runner.world.get_state()["mjx_data"]
+    assert "qpos" in saved and "act" not in saved  # size zero: the hexapod has no actuator states
+    with pytest.raises(ValueError, match=r"missing \['qpos'\]"):
+        fresh.world.set_state({"mjx_data": {k: v for k, v in saved.items() if k != "qpos"}})
 
 
 def test_batched_checkpoint_of_other_seeds_or_a_single_run_is_refused(tmp_path: Path):

@@ -122,15 +122,23 @@ class _MjxBackend:
 def data_state(data: mjx.Data) -> dict[str, np.ndarray]:
     """The leaves of an MJX data pytree as numpy arrays, by their path (``qpos``, ``_impl__contact__dist``).
 
-    Leaves of size zero (``act`` of a model without actuator states, ``contact`` of a scene
-    without contacts) are left out: orbax saves no array of size zero, and they hold no data.
+    Leaves of size zero (``act`` of a model without actuator states, ``mocap_pos`` of one
+    without mocap bodies) are left out: orbax saves no array of size zero, and they hold no data.
     """
     leaves = jax.tree_util.tree_flatten_with_path(data)[0]
     return {_leaf_name(path): np.asarray(leaf) for path, leaf in leaves if np.size(leaf)}
 
 
 def data_from_state(state: dict[str, np.ndarray], like: mjx.Data) -> mjx.Data:
-    """The MJX data of :func:`data_state` ``state``: its arrays in the pytree of ``like`` (size-zero leaves from ``like``)."""
+    """The MJX data of :func:`data_state` ``state``: its arrays in the pytree of ``like`` (size-zero leaves from ``like``).
+
+    Raises:
+        ValueError: ``state`` names other leaves than ``like`` holds (another model or MJX version).
+    """
+    expected = set(data_state(like))
+    if set(state) != expected:
+        raise ValueError(f"the saved MJX data does not fit this model: missing {sorted(expected - set(state))}, "
+                         f"unexpected {sorted(set(state) - expected)}")
     return jax.tree_util.tree_map_with_path(lambda path, leaf: state.get(_leaf_name(path), leaf), like)
 
 
