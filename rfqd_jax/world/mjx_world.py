@@ -125,8 +125,7 @@ def data_state(data: mjx.Data) -> dict[str, np.ndarray]:
     Leaves of size zero (``act`` of a model without actuator states, ``mocap_pos`` of one
     without mocap bodies) are left out: orbax saves no array of size zero, and they hold no data.
     """
-    leaves = jax.tree_util.tree_flatten_with_path(data)[0]
-    return {_leaf_name(path): np.asarray(leaf) for path, leaf in leaves if np.size(leaf)}
+    return {name: np.asarray(leaf) for name, leaf in _named_leaves(data)}
 
 
 def data_from_state(state: dict[str, np.ndarray], like: mjx.Data) -> mjx.Data:
@@ -135,11 +134,16 @@ def data_from_state(state: dict[str, np.ndarray], like: mjx.Data) -> mjx.Data:
     Raises:
         ValueError: ``state`` names other leaves than ``like`` holds (another model or MJX version).
     """
-    expected = set(data_state(like))
+    expected = {name for name, _ in _named_leaves(like)}  # names only: no copy of the data to the host
     if set(state) != expected:
         raise ValueError(f"the saved MJX data does not fit this model: missing {sorted(expected - set(state))}, "
                          f"unexpected {sorted(set(state) - expected)}")
     return jax.tree_util.tree_map_with_path(lambda path, leaf: state.get(_leaf_name(path), leaf), like)
+
+
+def _named_leaves(data: mjx.Data) -> list[tuple[str, Any]]:
+    """(name, leaf) of every leaf of size > 0 of ``data``."""
+    return [(_leaf_name(path), leaf) for path, leaf in jax.tree_util.tree_flatten_with_path(data)[0] if np.size(leaf)]
 
 
 def _leaf_name(path: tuple[Any, ...]) -> str:
