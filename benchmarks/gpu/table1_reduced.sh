@@ -11,7 +11,8 @@
 # The runs stay in /tmp/runs on the machine: a later call on the same warm machine with a larger
 # budget extends them (a fresh machine starts them again; checkpoints are too large for $OUT).
 # The logs are also packed every SNAPSHOT s (default 60) while the runs go on: a call that the
-# device's time limit stops before T1 still brings back its runs up to their last snapshot.
+# device's time limit stops before T1 still brings back its runs up to their last snapshot, and
+# $OUT/progress.txt each run's evaluations at every snapshot.
 source benchmarks/gpu/prelude.sh
 export XLA_PYTHON_CLIENT_PREALLOCATE=false
 # every budget starts its runs' processes again: a shared compilation cache spares them (and a
@@ -24,6 +25,8 @@ export JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache JAX_PERSISTENT_CACHE_MIN_COMPILE
 if command -v xz >/dev/null; then pack=J ext=xz; else pack=z ext=gz; fi
 pack_runs() {
   [ -d /tmp/runs/table1_gpu ] || return 0
+  # the pace of the runs side by side: each log's evaluations at this time
+  echo "$(date +%T) $(cd /tmp/runs/table1_gpu && for log in */seed*/metrics.csv; do echo -n "${log%/metrics.csv}=$(($(wc -l <$log) - 1)) "; done)" >>$OUT/progress.txt
   for dir in /tmp/runs/table1_gpu/*; do
     variant=$(basename $dir)
     (cd /tmp/runs/table1_gpu && find $variant \( -name metrics.csv -o -name config.yaml -o -name seeds.yaml -o -name archive.npz \) \
