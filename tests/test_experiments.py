@@ -106,7 +106,7 @@ def test_the_disagreement_curve_averages_only_steps_that_carry_one(monkeypatch):
 
 @pytest.mark.slow
 def test_a_larger_budget_extends_the_finished_runs_and_another_config_is_refused(per_seed_sweep):
-    """Runs of budget 10 go on to 12 (resumed, not begun again); other settings are one line each, exit 2."""
+    """Runs of budget 10 go on to 12 (resumed, not begun again), only the seeds asked for; other settings are one line each, exit 2."""
     refused = _table1(per_seed_sweep, "--budget", "12", "--seeds", "1", "selection.novelty_weight=0.5", timeout=600)
     assert refused.returncode == 2, refused.stderr[-2000:]
     assert "error: vanilla_qd seed 0: the run was started with a different config (changed: selection.novelty_weight)" in refused.stderr
@@ -115,12 +115,13 @@ def test_a_larger_budget_extends_the_finished_runs_and_another_config_is_refused
     assert len(logs) == 6
     first_ten = [log.read_text().splitlines() for log in logs]
     table_at_ten = (per_seed_sweep / "results" / "table1_t.csv").read_text()
-    extended = _table1(per_seed_sweep, "--budget", "12", timeout=600)
+    extended = _table1(per_seed_sweep, "--budget", "12", "--seeds", "1", timeout=600)  # seed 0 of each variant
     assert extended.returncode == 0, extended.stderr[-2000:]
-    assert extended.stdout.count("at evaluation 10") == 6
+    assert extended.stdout.count("at evaluation 10") == 3
     for log, before in zip(logs, first_ten):
         assert log.read_text().splitlines()[:11] == before  # header and evaluations 1-10 as they were
-        assert [row["evaluation"] for row in csv.DictReader(log.open())] == [str(e) for e in range(1, 13)]
+        last = 12 if log.parent.name == "seed0" else 10  # seed 1 was not asked for
+        assert [row["evaluation"] for row in csv.DictReader(log.open())] == [str(e) for e in range(1, last + 1)]
     # the table of the smaller budget, from the same (now longer) runs, reads their evaluation 10
     again = _table1(per_seed_sweep, "--budget", "10", timeout=300)
     assert again.returncode == 0, again.stderr[-2000:]
