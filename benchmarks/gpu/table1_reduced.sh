@@ -18,24 +18,8 @@ export XLA_PYTHON_CLIENT_PREALLOCATE=false
 # every budget starts its runs' processes again: a shared compilation cache spares them (and a
 # later call) compiling the same programs again
 export JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=0
-# each variant's logs and archives (10 seeds x 10,000 rows, ~35 MB of CSV; ~10 MB packed) in one
-# file of their own (at most 8 files of 16 MiB come back): with them a later table1.py call
-# elsewhere finds the runs finished. Each file is written beside and then renamed, so a stop
-# mid-pack leaves the last whole one.
-if command -v xz >/dev/null; then pack=J ext=xz; else pack=z ext=gz; fi
-pack_runs() {
-  [ -d /tmp/runs/table1_gpu ] || return 0
-  # the pace of the runs side by side: each log's evaluations at this time
-  echo "$(date +%T) $(cd /tmp/runs/table1_gpu && for log in */seed*/metrics.csv; do echo -n "${log%/metrics.csv}=$(($(wc -l <$log) - 1)) "; done)" >>$OUT/progress.txt
-  for dir in /tmp/runs/table1_gpu/*; do
-    variant=$(basename $dir)
-    (cd /tmp/runs/table1_gpu && find $variant \( -name metrics.csv -o -name config.yaml -o -name seeds.yaml -o -name archive.npz \) \
-      | tar c${pack}f $OUT/runs_$variant.part -T - && mv $OUT/runs_$variant.part $OUT/runs_$variant.tar.$ext)
-  done
-}
-# TERM ends the loop between packs (a pack under way finishes first): no two packs at once
-(trap exit TERM; while true; do sleep ${SNAPSHOT:-60} & wait $!; pack_runs; done) &
-snapshots=$!
+source benchmarks/gpu/pack_runs.sh
+start_snapshots
 cd experiments
 # timeout signals its whole process group, so the per-seed worker processes stop with it
 timeout ${T1:-530} bash -c '
@@ -44,7 +28,7 @@ for budget in ${BUDGETS:-3000}; do
   python3 ${SCRIPT:-table1.py} --jobs ${JOBS:-16} --budget $budget --tag _gpu --runs /tmp/runs --results $OUT/results_$budget ${RUN_ONLY:+--run-only $RUN_ONLY} $OVERRIDES 2>&1 | grep -v -i "warning\|warp" | tail -12
   echo "budget $budget done $(date +%T)"
 done'
-kill $snapshots; wait $snapshots
+stop_snapshots
 # every budget's tables and figures in one tarball
 cd $OUT && if ls -d results_* >/dev/null 2>&1; then tar czf results.tgz results_* && rm -rf results_*; fi
 pack_runs

@@ -1,0 +1,33 @@
+# Sourced by table1_reduced.sh: packs the run logs under $RUNS_DIR (default /tmp/runs/table1_gpu)
+# into $OUT, one file per variant, while the runs go on and once they stop.
+#
+# Each variant's logs and archives (10 seeds x 10,000 rows, ~35 MB of CSV; ~10 MB packed) go to
+# $OUT/runs_<variant>.tar.xz (.gz where xz is missing; at most 8 files of 16 MiB come back from a
+# device call): unpacked beside the other variants' runs, a later table1.py call elsewhere finds
+# the runs finished. Checkpoints stay behind (too large to bring back). Each file is written
+# beside and then renamed, so a stop mid-pack leaves the last whole one; each pack appends every
+# run's evaluation count to $OUT/progress.txt (the pace of the runs side by side).
+RUNS_DIR=${RUNS_DIR:-/tmp/runs/table1_gpu}
+if command -v xz >/dev/null; then pack=J ext=xz; else pack=z ext=gz; fi
+
+pack_runs() {
+  [ -d "$RUNS_DIR" ] || return 0
+  echo "$(date +%T) $(cd "$RUNS_DIR" && for log in */seed*/metrics.csv; do [ -e "$log" ] && echo -n "${log%/metrics.csv}=$(($(wc -l <"$log") - 1)) "; done)" >>"$OUT/progress.txt"
+  local dir variant
+  for dir in "$RUNS_DIR"/*/; do
+    variant=$(basename "$dir")
+    (cd "$RUNS_DIR" && find "$variant" \( -name metrics.csv -o -name config.yaml -o -name seeds.yaml -o -name archive.npz \) \
+      | tar c${pack}f "$OUT/runs_$variant.part" -T - && mv "$OUT/runs_$variant.part" "$OUT/runs_$variant.tar.$ext")
+  done
+}
+
+# a pack every SNAPSHOT s (default 60) in the background; TERM ends the loop between packs (a
+# pack under way finishes first), so stop_snapshots leaves no two packs at once
+start_snapshots() {
+  (trap exit TERM; while true; do sleep "${SNAPSHOT:-60}" & wait $!; pack_runs; done) &
+  snapshots=$!
+}
+
+stop_snapshots() {
+  kill "$snapshots" && wait "$snapshots"
+}

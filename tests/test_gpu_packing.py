@@ -1,0 +1,58 @@
+"""benchmarks/gpu/pack_runs.sh: what a GPU call brings back of its runs, also when it is cut short."""
+
+import subprocess
+import tarfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _bash(script: str, runs: Path, out: Path, snapshot: float = 0.5) -> None:
+    env = {"PATH": "/usr/bin:/bin", "RUNS_DIR": str(runs), "OUT": str(out), "SNAPSHOT": str(snapshot)}
+    proc = subprocess.run(["bash", "-c", f"source benchmarks/gpu/pack_runs.sh\n{script}"], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+
+
+def _log(path: Path, rows: int) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("evaluation,resets\n" + "".join(f"{e},0\n" for e in range(1, rows + 1)))
+
+
+def _members(tarball: Path) -> set[str]:
+    with tarfile.open(tarball) as tar:
+        return {m.name for m in tar.getmembers() if m.isfile()}
+
+
+def test_snapshots_follow_the_runs_and_the_last_pack_holds_their_logs_without_checkpoints(tmp_path):
+    runs, out = tmp_path / "table1_gpu", tmp_path / "out"
+    out.mkdir()
+    for seed in (0, 1):
+        _log(runs / "rf_qd" / f"seed{seed}" / "metrics.csv", 3)
+        (runs / "rf_qd" / f"seed{seed}" / "config.yaml").write_text("seed: 0\n")
+        (runs / "rf_qd" / f"seed{seed}" / "checkpoints" / "500").mkdir(parents=True)
+        (runs / "rf_qd" / f"seed{seed}" / "checkpoints" / "500" / "state").write_bytes(b"x" * 1000)
+    _log(runs / "da_qd" / "seed0" / "metrics.csv", 1)
+    # a sweep that goes on while the snapshots run: seed 0 logs two more evaluations
+    grow = f"sleep 1.2; printf '4,0\\n5,0\\n' >> {runs}/rf_qd/seed0/metrics.csv; sleep 1.2"
+    _bash(f"start_snapshots\n{grow}\nstop_snapshots\npack_runs", runs, out)
+    names = sorted(p.name for p in out.iterdir())
+    ext = names[-1].rsplit(".", 1)[-1]
+    assert names == ["progress.txt", f"runs_da_qd.tar.{ext}", f"runs_rf_qd.tar.{ext}"]  # no half-written .part
+    assert _members(out / f"runs_rf_qd.tar.{ext}") == {
+        f"rf_qd/seed{s}/{name}" for s in (0, 1) for name in ("metrics.csv", "config.yaml")
+    }
+    with tarfile.open(out / f"runs_rf_qd.tar.{ext}") as tar:
+        log = tar.extractfile("rf_qd/seed0/metrics.csv").read().decode()
+    assert log.splitlines()[-1] == "5,0"  # the last pack has the final log
+    progress = (out / "progress.txt").read_text().splitlines()
+    assert len(progress) >= 3  # at least one snapshot before and one after seed 0 grew, and the last pack
+    assert "da_qd/seed0=1 rf_qd/seed0=3 rf_qd/seed1=3" in progress[0]
+    assert "da_qd/seed0=1 rf_qd/seed0=5 rf_qd/seed1=3" in progress[-1]
+
+
+def test_no_runs_yet_packs_nothing(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    _bash("start_snapshots\nsleep 1.2\nstop_snapshots\npack_runs", tmp_path / "none", out)
+    assert list(out.iterdir()) == []
