@@ -56,3 +56,6 @@ def test_no_runs_yet_packs_nothing(tmp_path):
     out.mkdir()
     _bash("start_snapshots\nsleep 1.2\nstop_snapshots\npack_runs", tmp_path / "none", out)
     assert list(out.iterdir()) == []
+    (tmp_path / "empty").mkdir()  # the sweep made its directory, no variant's yet
+    _bash("pack_runs", tmp_path / "empty", out)
+    assert [p.name for p in out.iterdir()] == ["progress.txt"]

@@ -15,6 +15,7 @@ pack_runs() {
   echo "$(date +%T) $(cd "$RUNS_DIR" && for log in */seed*/metrics.csv; do [ -e "$log" ] && echo -n "${log%/metrics.csv}=$(($(wc -l <"$log") - 1)) "; done)" >>"$OUT/progress.txt"
   local dir variant
   for dir in "$RUNS_DIR"/*/; do
+    [ -d "$dir" ] || continue  # no variant yet: the pattern itself
     variant=$(basename "$dir")
     (cd "$RUNS_DIR" && find "$variant" \( -name metrics.csv -o -name config.yaml -o -name seeds.yaml -o -name archive.npz \) \
       | tar c${pack}f "$OUT/runs_$variant.part" -T - && mv "$OUT/runs_$variant.part" "$OUT/runs_$variant.tar.$ext")
