@@ -17,31 +17,26 @@ comparable even when the machine is shared.
 
 from __future__ import annotations
 
+import argparse
+import datetime
+import json
 import os
+import platform
+import time
+from collections.abc import Callable
+from typing import Any
 
-_FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
-if _FLAG not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + _FLAG).strip()
+import jax
+import jax.numpy as jnp
+import numpy as np
 
-import argparse  # noqa: E402
-import datetime  # noqa: E402
-import json  # noqa: E402
-import platform  # noqa: E402
-import time  # noqa: E402
-from collections.abc import Callable  # noqa: E402
-from typing import Any  # noqa: E402
-
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-
-from rfqd_jax.config import ControllerConfig, ModelConfig  # noqa: E402
-from rfqd_jax.model.imagination import imagine  # noqa: E402
-from rfqd_jax.model.normalizer import Normalizer  # noqa: E402
-from rfqd_jax.model.replay_buffer import add_trajectories, holdout_mask, init_buffer, input_dim  # noqa: E402
-from rfqd_jax.model.training import ModelState, evaluate, fit_normalizers, init_model_state, train_epoch  # noqa: E402
-from rfqd_jax.state import DELTA_DIM, STATE_DIM  # noqa: E402
-from rfqd_jax.world.base import Trajectory  # noqa: E402
+from rfqd_jax.config import ControllerConfig, ModelConfig
+from rfqd_jax.model.imagination import imagine
+from rfqd_jax.model.normalizer import Normalizer
+from rfqd_jax.model.replay_buffer import add_trajectories, holdout_mask, init_buffer, input_dim
+from rfqd_jax.model.training import ModelState, evaluate, fit_normalizers, init_model_state, train_epoch
+from rfqd_jax.state import DELTA_DIM, STATE_DIM
+from rfqd_jax.world.base import Trajectory
 
 CONTROL_STEPS = 300  # 3 s gait at 100 Hz
 CTRL_DT = 0.01

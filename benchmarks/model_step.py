@@ -14,23 +14,20 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
-import os
 import platform
 import time
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
+import jax
+import jax.numpy as jnp
+import numpy as np
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-
-from rfqd_jax.config import ArenaConfig, ControllerConfig, ModelConfig, WorldConfig  # noqa: E402
-from rfqd_jax.model.imagination import imagine  # noqa: E402
-from rfqd_jax.model.replay_buffer import add_trajectories, init_buffer  # noqa: E402
-from rfqd_jax.model.training import init_model_state, train  # noqa: E402
-from rfqd_jax.state import wrap_angle  # noqa: E402
-from rfqd_jax.world.mujoco_world import MujocoWorld  # noqa: E402
-from rfqd_jax.world.scene import build_scene  # noqa: E402
+from rfqd_jax.config import ArenaConfig, ControllerConfig, ModelConfig, WorldConfig
+from rfqd_jax.model.imagination import imagine
+from rfqd_jax.model.replay_buffer import add_trajectories, init_buffer
+from rfqd_jax.model.training import init_model_state, train
+from rfqd_jax.state import wrap_angle
+from rfqd_jax.world.mujoco_world import MujocoWorld
+from rfqd_jax.world.scene import build_scene
 
 
 def main() -> None:

@@ -17,18 +17,15 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
-import os
 import platform
 import time
 from collections import defaultdict
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
+import jax
 
-import jax  # noqa: E402
-
-from rfqd_jax.algorithms import loop  # noqa: E402
-from rfqd_jax.algorithms.loop import Runner  # noqa: E402
-from rfqd_jax.config import load_config  # noqa: E402
+from rfqd_jax.algorithms import loop
+from rfqd_jax.algorithms.loop import Runner
+from rfqd_jax.config import load_config
 
 
 _COMPILES: dict = {"count": 0, "evaluation": 0, "names": []}

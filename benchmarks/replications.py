@@ -16,13 +16,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
-
-from harness import SMALL_RF_QD, run_case, write_results  # noqa: E402
+from harness import SMALL_RF_QD, run_case, write_results
 
 OVERRIDES = ["world.backend=mjx", *SMALL_RF_QD]
 """The benchmark's config: the MJX world, a small model, short refills, frequent retrains."""

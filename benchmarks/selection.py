@@ -22,12 +22,10 @@ import statistics
 import sys
 import time
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
+import jax
+import jax.numpy as jnp
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-
-from harness import write_results  # noqa: E402
+from harness import write_results
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 

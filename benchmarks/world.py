@@ -12,13 +12,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
-
-from harness import run_case, write_results  # noqa: E402
+from harness import run_case, write_results
 
 
 CASES = ("mujoco_c", "mujoco_c_stepped", "mujoco_c_device_helpers", "mjx_single", "mjx_batch")

@@ -14,7 +14,6 @@ from typing import Any
 
 import numpy as np
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
 # --jobs N processes share one GPU: each takes memory as it needs it instead of 75% up front
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
 

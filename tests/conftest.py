@@ -1,10 +1,11 @@
 """Test-session settings and order.
 
-The CPU scheduler flag avoids a known XLA CPU hang with vmapped MJX. Every compiled program
-goes to the persistent cache, however quick to compile, so the suite's many processes (xdist
-workers, CLI and experiment subprocesses) compile each program once. Tests are handed to the
-workers one by one (modules that share a module fixture as one group), the slow ones first, so
-that the two workers of a CI machine finish together.
+rfqd_jax, imported first, sets the CPU scheduler flag that avoids a known XLA CPU hang with
+vmapped MJX (subprocesses inherit it). Every compiled program goes to the persistent cache,
+however quick to compile, so the suite's many processes (xdist workers, CLI and experiment
+subprocesses) compile each program once. Tests are handed to the workers one by one (modules
+that share a module fixture as one group), the slow ones first, so that the two workers of a
+CI machine finish together.
 """
 
 import importlib
@@ -12,7 +13,6 @@ import os
 
 import pytest
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.join(os.path.dirname(__file__), "..", ".jax_cache"))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 
