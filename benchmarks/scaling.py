@@ -24,7 +24,6 @@ import time
 
 from harness import SMALL_RF_QD, run_case, write_results
 
-SCHEDULER_FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
 OVERRIDES = SMALL_RF_QD
 """The replication cases' config (that of ``benchmarks/replications.py``, the backend set by ``--backend``)."""
 
@@ -92,12 +91,9 @@ def _subprocess(case: str, devices: int, args: argparse.Namespace, cpu: bool) ->
     cmd += ["--batch", str(args.batch), "--hidden", str(args.hidden), "--model-step", str(args.model_step)]
     cmd += ["--reps", str(args.reps), "--seeds", str(args.seeds), "--backend", args.backend]
     cmd += ["--warmup", str(args.warmup), "--evaluations", str(args.evaluations)]
-    flags = os.environ.get("XLA_FLAGS", "")
-    if SCHEDULER_FLAG not in flags:
-        flags = f"{flags} {SCHEDULER_FLAG}".strip()
-    if cpu:
-        flags = f"{flags} --xla_force_host_platform_device_count={devices}"
-    os.environ["XLA_FLAGS"] = flags
+    if cpu:  # the case's rfqd_jax import adds the CPU scheduler flag
+        flags = os.environ.get("XLA_FLAGS", "")
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={devices}".strip()
     return run_case(cmd, args.timeout, {"case": case, "devices": devices})
 
 
