@@ -12,8 +12,9 @@ from rfqd_jax.types import Array
 Tree = TypeVar("Tree")
 
 
+@jax.jit
 def stack_trees(trees: list[Tree]) -> Tree:
-    """Stack equally shaped pytrees on a new leading (seed) axis."""
+    """Stack equally shaped pytrees on a new leading (seed) axis (one dispatch, not one per leaf)."""
     return jax.tree_util.tree_map(lambda *leaves: jnp.stack(leaves), *trees)
 
 
@@ -26,6 +27,7 @@ where_seeds = jax.jit(jax.vmap(tree_where))
 """Per seed, ``new`` where ``mask`` (S,) else ``old``: ``where_seeds(mask, new, old)`` on trees of leading axis S."""
 
 
-def take_seed(tree: Tree, index: int) -> Tree:
-    """Seed ``index``'s slice of a pytree of leading axis S (static fields kept)."""
+@jax.jit
+def take_seed(tree: Tree, index: int | Array) -> Tree:
+    """Seed ``index``'s slice of a pytree of leading axis S (static fields kept; one program for every index)."""
     return jax.tree_util.tree_map(lambda leaf: leaf[index], tree)

@@ -98,8 +98,13 @@ def make_optimizer(config: ModelConfig) -> optax.GradientTransformation:
     return optax.adamw(config.learning_rate, weight_decay=config.weight_decay, mask=_decay_mask)
 
 
+@partial(jax.jit, static_argnames="config")
 def init_model_state(key: PRNGKey, config: ModelConfig) -> ModelState:
-    """Fresh weights, optimiser state and identity normalisers for ``config``."""
+    """Fresh weights, optimiser state and identity normalisers for ``config``.
+
+    One program per config (bit-equal to the layer-by-layer eager initialisation, measured on
+    the CPU), where eager initialisation compiles every layer's shape on its own.
+    """
     model = ensemble_from_config(config)
     dummy = jnp.zeros((config.ensemble_size, 1, input_dim(config.model_step)), jnp.float32)
     params = model.init(key, dummy)["params"]
