@@ -173,6 +173,27 @@ def test_exits_after_a_fallback_are_the_steps_outside_whose_selection_fell_back(
     assert exits_after_fallback(tmp_path, 5) == 1 and exits_after_fallback(tmp_path, 1) == 0
 
 
+def test_rooms_collisions_split_by_window_and_mode_and_measure_recovery_starts(monkeypatch):
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    import numpy as np
+    from rooms_collisions import mode_counts, recovery_starts, window_rates, windows
+
+    from rfqd_jax.arenas import build_arena
+    from rfqd_jax.config import ArenaConfig
+
+    assert windows(50, 1000) == [(1, 50), (51, 288), (289, 525), (526, 762), (763, 1000)]
+    modes = ["random", "random", "candidate", "recovery", "candidate", "recovery"]
+    rows = [
+        {"evaluation": e, "mode": m, "collided": c, "start_x": x, "start_y": 0.0}
+        for e, m, c, x in zip(range(1, 7), modes, [True, False, False, True, True, False], [0.0, 0.0, 0.0, 1.7, 0.0, 0.5])
+    ]
+    assert window_rates(rows, [(1, 2), (3, 6), (7, 8)])[:2] == [50.0, 50.0] and np.isnan(window_rates(rows, [(7, 8)])[0])
+    assert mode_counts(rows, 2) == {"candidate": (2, 1), "recovery": (2, 1)}
+    start, collided = recovery_starts(rows, build_arena(ArenaConfig(kind="room", room_size=4.0), 0))
+    np.testing.assert_allclose(start, [0.3, 1.5], atol=1e-6)  # to the wall at x = 2
+    assert collided.tolist() == [True, False]
+
+
 def test_tables_read_a_longer_run_at_the_budget(monkeypatch, tmp_path):
     """A run reused from a sweep of a larger budget is read up to the budget, not to its end."""
     monkeypatch.syspath_prepend(str(EXPERIMENTS))
