@@ -228,6 +228,11 @@ class RunCheckpoints:
         try:
             tree = self._manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(template)))["state"]
         except Exception as err:
+            if listed.exists():  # every file as written: the arrays are not this version's state
+                raise CheckpointError(
+                    f"checkpoint {step} is intact but holds another version's run state ({type(err).__name__}): "
+                    "it was written by an older or newer rfqd_jax; resume it with that version"
+                ) from err
             raise _Damaged(type(err).__name__) from err
         if _digest(tree) != meta.get("digest"):
             raise _Damaged("digest mismatch")

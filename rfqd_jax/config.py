@@ -159,6 +159,11 @@ class SelectionConfig:
     # and model and select again; ``fallback`` applies only if still none passes (or the step
     # had refilled already)
     refill_on_fallback: bool = False
+    # after a recovery behaviour that collided, the next unsafe step takes a random gait instead
+    # of the recovery policy's choice: the archive's displacements were measured in the open and
+    # do not hold for a robot in contact, and recovery moves are never archived, so a pinned robot
+    # would repeat the same failing one (false: paper Algorithm 1's recovery alone)
+    escape_contact: bool = True
 
 
 @dataclass(frozen=True)

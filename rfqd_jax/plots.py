@@ -51,7 +51,7 @@ def draw_trajectory(ax: plt.Axes, rows: Sequence[dict[str, Any]], arena: arenas.
     dist = np.asarray(arenas.signed_distance(arena, np.stack([xx, yy], -1).astype(np.float32)))
     ax.contourf(xx, yy, dist > 0, levels=[-0.5, 0.5, 1.5], colors=["#f4c7c3", "#cdebc5"])
     ax.contour(xx, yy, dist, levels=[0.0], colors="k", linewidths=0.8)
-    for mode, colour in (("random", "0.5"), ("variation", "tab:purple"), ("candidate", "tab:orange"), ("recovery", "tab:blue")):
+    for mode, colour in (("random", "0.5"), ("variation", "tab:purple"), ("candidate", "tab:orange"), ("recovery", "tab:blue"), ("escape", "tab:red")):
         seg = [r for r in rows if r["mode"] == mode]
         if seg:
             ax.plot([[r["start_x"] for r in seg], [r["x"] for r in seg]], [[r["start_y"] for r in seg], [r["y"] for r in seg]], color=colour, lw=0.8)

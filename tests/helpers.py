@@ -6,6 +6,13 @@ from collections.abc import Callable, Iterator
 import jax
 import numpy as np
 
+PINNED_ROOM = [
+    "arena.kind=room", "arena.room_size=4.0", "arena.num_columns=15", "arena.column_radius=0.15",
+    "arena.column_clearance=0.4", "arena.beta=0.3",
+]
+"""The rooms experiment's 15 columns: seed 0's layout pins its robot after two random gaits, and
+from then on every recovery move collides (experiments/RESULTS.md, rooms at 1,000 evaluations)."""
+
 _COMPILES = {"count": 0}
 _EVENTS = ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/backend_compile_duration")
 

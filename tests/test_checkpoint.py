@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rfqd_jax.algorithms.loop import Runner
+from rfqd_jax.algorithms.loop import LoopArrays, Runner
 from rfqd_jax.algorithms.replications import BatchedRunner
 from rfqd_jax import checkpoint
 from rfqd_jax.checkpoint import CheckpointError, RunCheckpoints
@@ -209,3 +209,26 @@ def test_damaged_counters_are_detected(tmp_path: Path):
     meta.write_text(meta.read_text().replace('"resets": 0', '"resets": 7', 1))
     with pytest.raises(CheckpointError, match=r"no intact checkpoint to resume from \(damaged: \[1\]\)"):
         store.restore(_batched())
+
+
+def test_a_checkpoint_of_another_versions_state_is_refused_by_name(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    """Intact files that do not hold this version's state (here one leaf fewer, as written before
+    ``recovery_collided`` existed) are refused as such, not reported damaged."""
+    import flax.serialization
+
+    runner = _runner("arena.radius=0.4")
+    runner.step()
+    save_as = checkpoint._to_saveable
+
+    def older(arrays: LoopArrays, world_state: dict, rows: int) -> dict:
+        saved = save_as(arrays, world_state, rows)
+        state = flax.serialization.to_state_dict(saved["arrays"])
+        state.pop("recovery_collided")
+        return {**saved, "arrays": state}
+
+    monkeypatch.setattr(checkpoint, "_to_saveable", older)
+    store = RunCheckpoints(tmp_path, keep=1)
+    store.save(runner)
+    monkeypatch.undo()
+    with pytest.raises(CheckpointError, match="checkpoint 1 is intact but holds another version's run state"):
+        store.restore(_runner("arena.radius=0.4"))

@@ -83,6 +83,8 @@ class LoopArrays:
         start_state_count: () how many were summed.
         last_collided: () the last executed behaviour touched an obstacle: the robot's body is
             in the unsafe set, so RF-QD recovers next.
+        recovery_collided: () that behaviour was a recovery move and collided: with
+            ``selection.escape_contact`` RF-QD takes a random gait next instead.
     """
 
     key: PRNGKey
@@ -93,6 +95,7 @@ class LoopArrays:
     start_state_sum: Array
     start_state_count: Array
     last_collided: Array
+    recovery_collided: Array
 
     @property
     def start_state(self) -> Array:
@@ -113,6 +116,7 @@ class Ledger:
     start_state_sum: Array
     start_state_count: Array
     last_collided: Array
+    recovery_collided: Array
 
     @classmethod
     def of(cls, arrays: LoopArrays) -> Ledger:
@@ -138,6 +142,7 @@ def init_arrays(config: Config) -> LoopArrays:
         start_state_sum=jnp.zeros((STATE_DIM,), jnp.float32),
         start_state_count=jnp.zeros((), jnp.int32),
         last_collided=jnp.zeros((), bool),
+        recovery_collided=jnp.zeros((), bool),
     )
 
 
@@ -167,18 +172,19 @@ def _record_start_state(total: Array, count: Array, result: BehaviourResult) -> 
 
 @jax.jit
 def _selection_inputs(
-    arena: arenas.Arena, pose: Array, last_collided: Array, mask: Array, real: Repertoire
+    arena: arenas.Arena, pose: Array, last_collided: Array, recovery_collided: Array, mask: Array, real: Repertoire
 ) -> dict[str, Array]:
-    """What ``Runner._choose`` branches on, for one host read instead of four.
+    """What ``Runner._choose`` branches on, for one host read instead of five.
 
-    The signed distance () of the pose (3,) to the unsafe set, the last collision flag (),
-    whether the candidate mask (K,) holds any candidate (), and whether the real archive holds
-    an entry (), without which there is nothing to recover with. The batched runner vmaps it.
+    The signed distance () of the pose (3,) to the unsafe set, the last collision flags ()
+    (any behaviour, a recovery move), whether the candidate mask (K,) holds any candidate (),
+    and whether the real archive holds an entry (), without which there is nothing to recover
+    with. The batched runner vmaps it.
     """
     distance = arenas.signed_distance(arena, pose[:2])
     return {
-        "distance": distance, "collided": last_collided, "any_candidate": jnp.any(mask),
-        "any_entry": jnp.any(is_filled(real)),
+        "distance": distance, "collided": last_collided, "recovery_collided": recovery_collided,
+        "any_candidate": jnp.any(mask), "any_entry": jnp.any(is_filled(real)),
     }
 
 
@@ -242,6 +248,7 @@ def record(
         start_state_sum=total,
         start_state_count=count,
         last_collided=result.collided,
+        recovery_collided=result.collided & ~archivable,
     )
     out = {
         "status": status, "end_distance": arenas.signed_distance(arena, result.end_pose[:2]),
@@ -378,6 +385,12 @@ class Runner:
         self.counters.recovery_steps += 1
         return _recovery_genotype(pose, self.arrays.real, self.arena), self._not_imagined, "recovery", False
 
+    def _escape(self, key: PRNGKey) -> tuple[Array, Array, str, bool]:
+        """A random gait (36,) after a recovery move that collided (``selection.escape_contact``);
+        a recovery step, archived if valid."""
+        self.counters.recovery_steps += 1
+        return jax.random.uniform(key, (NUM_PARAMS,)), self._not_imagined, "escape", True
+
     def _random(self, key: PRNGKey) -> tuple[Array, Array, str, bool]:
         """A uniformly random genotype (36,): the random initialisation."""
         return jax.random.uniform(key, (NUM_PARAMS,)), self._not_imagined, "random", True
@@ -396,9 +409,13 @@ class Runner:
         if algorithm == "vanilla_qd":
             return ask(keys[0], self.arrays.real, cfg.variation)[0], self._not_imagined, "variation", True
         a = self.arrays
-        now = jax.device_get(_selection_inputs(self.arena, pose, a.last_collided, a.candidates.mask, a.real))
+        now = jax.device_get(
+            _selection_inputs(self.arena, pose, a.last_collided, a.recovery_collided, a.candidates.mask, a.real)
+        )
         unsafe = not float(now["distance"]) > cfg.arena.beta or bool(now["collided"])
         if algorithm == "rf_qd" and unsafe and bool(now["any_entry"]):
+            if cfg.selection.escape_contact and bool(now["recovery_collided"]):
+                return self._escape(keys[0])
             return self._recovery(pose)
         if initialising:
             return self._random(keys[0])

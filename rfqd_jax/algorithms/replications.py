@@ -81,9 +81,9 @@ from rfqd_jax.types import Array, PRNGKey
 from rfqd_jax.world.base import BehaviourResult
 from rfqd_jax.world.seed_worlds import make_seed_worlds
 
-MODES = ("random", "variation", "recovery", "candidate")
+MODES = ("random", "variation", "recovery", "candidate", "escape")
 """Row ``mode`` names, indexed by the integer modes of :class:`Choice`."""
-RANDOM, VARIATION, RECOVERY, CANDIDATE = range(len(MODES))
+RANDOM, VARIATION, RECOVERY, CANDIDATE, ESCAPE = range(len(MODES))
 
 _seed_selection_inputs = jax.jit(jax.vmap(_selection_inputs))
 """``loop._selection_inputs`` per seed: (S,) distances, collision, any-candidate and any-entry flags."""
@@ -128,13 +128,16 @@ def _random_choice(keys: PRNGKey) -> Choice:
 
 
 @jax.jit
-def _init_choice(keys: PRNGKey, real: Repertoire, poses: Array, arena: arenas.Arena, recovering: Array) -> Choice:
-    """Random-init phase: random genotypes, recovery for the (S,) ``recovering`` seeds (RF-QD)."""
+def _init_choice(
+    keys: PRNGKey, real: Repertoire, poses: Array, arena: arenas.Arena, recovering: Array, escaping: Array
+) -> Choice:
+    """Random-init phase: random genotypes, recovery for the (S,) ``recovering`` seeds (RF-QD);
+    the (S,) ``escaping`` ones take their random genotype as an escape."""
     random = _random_choice(keys)
     recovery = jax.vmap(_recovery_genotype)(poses, real, arena)
     return random.replace(
         params=jnp.where(recovering[:, None], recovery, random.params),
-        mode=jnp.where(recovering, RECOVERY, RANDOM).astype(jnp.int32),
+        mode=jnp.where(recovering, RECOVERY, jnp.where(escaping, ESCAPE, RANDOM)).astype(jnp.int32),
     )
 
 
@@ -170,6 +173,7 @@ def _candidate_choice(
     arena: arenas.Arena,
     selection: SelectionParams,
     recovering: Array,
+    escaping: Array,
     algorithm: str,
     recovery_fallback: bool,
     novelty_k: int,
@@ -177,32 +181,40 @@ def _candidate_choice(
 ) -> tuple[Choice, CandidateBuffer]:
     """``Runner._choose`` after a refill, for every seed; each option computed, one kept per seed.
 
+    The (S,) ``recovering`` seeds take the recovery policy's genotype, the ``escaping`` ones a
+    random gait (``Runner._escape``, from the same key).
+
     Returns:
         The choice and the candidate buffers with the executed candidates removed.
     """
 
-    def one(key: PRNGKey, a: LoopArrays, pose: Array, ar: arenas.Arena, rec: Array) -> tuple[Choice, CandidateBuffer]:
+    def one(
+        key: PRNGKey, a: LoopArrays, pose: Array, ar: arenas.Arena, rec: Array, esc: Array
+    ) -> tuple[Choice, CandidateBuffer]:
         real, cand = a.real, a.candidates
         has_candidates = jnp.any(cand.mask)
         offspring = ask(key, real, variation)[0]
         recovery = _recovery_genotype(pose, real, ar)
+        escape = jax.random.uniform(key, (NUM_PARAMS,))
         if algorithm == "rf_qd":
             chosen, remaining, params, disagreement = select_and_take(pose, cand, real, ar, selection, novelty_k)
-            fallback = chosen.fallback & has_candidates & ~rec
+            fallback = chosen.fallback & has_candidates & ~rec & ~esc
         else:
             remaining, params, disagreement = take(cand, _uniform_slot(key, cand.mask))
             fallback = jnp.zeros((), bool)
         to_recovery = rec | (fallback & recovery_fallback)
-        execute_candidate = has_candidates & ~to_recovery
+        execute_candidate = has_candidates & ~to_recovery & ~esc
+        other = jnp.where(esc, escape, jnp.where(to_recovery, recovery, offspring))
+        mode = jnp.where(to_recovery, RECOVERY, jnp.where(has_candidates, CANDIDATE, VARIATION))
         choice = Choice(
-            params=jnp.where(execute_candidate, params, jnp.where(to_recovery, recovery, offspring)),
+            params=jnp.where(execute_candidate, params, other),
             disagreement=jnp.where(execute_candidate, disagreement, 0.0),
-            mode=jnp.where(to_recovery, RECOVERY, jnp.where(has_candidates, CANDIDATE, VARIATION)).astype(jnp.int32),
+            mode=jnp.where(esc, ESCAPE, mode).astype(jnp.int32),
             fallback=fallback,
         )
         return choice, tree_where(execute_candidate, remaining, cand)
 
-    return jax.vmap(one)(keys, arrays, poses, arena, recovering)
+    return jax.vmap(one)(keys, arrays, poses, arena, recovering, escaping)
 
 
 @partial(jax.jit, static_argnames="model_step", donate_argnums=0)
@@ -304,17 +316,22 @@ class BatchedRunner:
         if cfg.loop.algorithm == "vanilla_qd":
             return _variation_choice(keys[:, 0], self.arrays, cfg.variation)
         a = self.arrays
-        now = jax.device_get(_seed_selection_inputs(self.arena, poses, a.last_collided, a.candidates.mask, a.real))
+        now = jax.device_get(
+            _seed_selection_inputs(self.arena, poses, a.last_collided, a.recovery_collided, a.candidates.mask, a.real)
+        )
         # Runner._choose's rule, on the same (float64) numbers: recover within beta of the unsafe
-        # set, or after a collision, once the archive holds an entry.
+        # set, or after a collision, once the archive holds an entry; escape after a recovery
+        # move that collided.
         outside = ~(now["distance"].astype(np.float64) > cfg.arena.beta)
-        recovering = (outside | now["collided"]) & now["any_entry"] & (cfg.loop.algorithm == "rf_qd")
+        unsafe = (outside | now["collided"]) & now["any_entry"] & (cfg.loop.algorithm == "rf_qd")
+        escaping = unsafe & now["recovery_collided"] & cfg.selection.escape_contact
+        recovering = unsafe & ~escaping
         if initialising:
-            return _init_choice(keys[:, 0], a.real, poses, self.arena, recovering)
-        needed = ~recovering & ~now["any_candidate"]
+            return _init_choice(keys[:, 0], a.real, poses, self.arena, recovering, escaping)
+        needed = ~unsafe & ~now["any_candidate"]
         if needed.any():
             self.arrays = self.arrays.replace(candidates=self._refill_seeds(keys[:, 1], needed))
-        choice, candidates = self._choice(keys[:, 0], poses, recovering)
+        choice, candidates = self._choice(keys[:, 0], poses, recovering, escaping)
         if cfg.selection.refill_on_fallback:
             # Runner._choose's second chance, per seed: a seed with no passing candidate that
             # did not refill this step refills and selects again, unless imagination found nothing
@@ -326,7 +343,7 @@ class BatchedRunner:
                     c.fallback_refills += int(fell_back)
                 retry = again & np.asarray(jnp.any(refilled.mask, axis=-1))
                 self.arrays = self.arrays.replace(candidates=where_seeds(retry, refilled, kept))
-                second, second_candidates = self._choice(keys[:, 0], poses, recovering)
+                second, second_candidates = self._choice(keys[:, 0], poses, recovering, escaping)
                 choice = where_seeds(retry, second, choice)
                 candidates = where_seeds(retry, second_candidates, candidates)
         self.arrays = self.arrays.replace(candidates=candidates)
@@ -340,11 +357,13 @@ class BatchedRunner:
             c.imagined_generations += int(gens)
         return candidates
 
-    def _choice(self, keys: PRNGKey, poses: Array, recovering: np.ndarray) -> tuple[Choice, CandidateBuffer]:
+    def _choice(
+        self, keys: PRNGKey, poses: Array, recovering: np.ndarray, escaping: np.ndarray
+    ) -> tuple[Choice, CandidateBuffer]:
         """:func:`_candidate_choice` over the current buffers."""
         cfg = self.config
         return _candidate_choice(
-            keys, self.arrays, poses, self.arena, self.selection, recovering,
+            keys, self.arrays, poses, self.arena, self.selection, recovering, escaping,
             algorithm=cfg.loop.algorithm,
             recovery_fallback=cfg.selection.fallback == "recovery",
             novelty_k=cfg.repertoire.novelty_k,
@@ -369,7 +388,7 @@ class BatchedRunner:
         model_based = cfg.loop.algorithm in MODEL_BASED
         for s, c in enumerate(self.counters):
             count_outcome(c, _seed_out(out, s), bool(reset[s]))
-            c.recovery_steps += int(out["mode"][s] == RECOVERY)
+            c.recovery_steps += int(out["mode"][s] in (RECOVERY, ESCAPE))
             c.fallbacks += int(out["fallback"][s])
             c.empty_imagination += int(model_based and out["mode"][s] == VARIATION)
         return reset

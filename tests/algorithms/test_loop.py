@@ -9,7 +9,7 @@ import pytest
 from rfqd_jax.algorithms.loop import Runner
 from rfqd_jax.algorithms.resets import ResetRule, needs_reset, reset_rule
 from rfqd_jax.config import load_config
-from tests.helpers import compile_count, count_compiles
+from tests.helpers import PINNED_ROOM, compile_count, count_compiles
 
 SMALL = [
     "model.hidden_sizes=[32, 32]",
@@ -200,7 +200,7 @@ def test_room_with_columns_and_recovery_fallback_runs():
     rows = [runner.step() for _ in range(30)]
     last = rows[-1]
     assert last["evaluation"] == 30 and last["retrains"] == 2
-    assert last["recovery_steps"] == sum(r["mode"] == "recovery" for r in rows)
+    assert last["recovery_steps"] == sum(r["mode"] in ("recovery", "escape") for r in rows)
     assert last["recovery_steps"] >= last["fallbacks"]  # every fallback ran the recovery policy
     assert last["invalid"] >= last["collisions"]
 
@@ -209,11 +209,13 @@ def test_rf_qd_recovers_after_a_collision():
     """A column right in front of the robot: after every collided behaviour RF-QD runs a recovery move.
 
     From the first archive entry on, random initialisation included; nowhere else (the column
-    is never within beta of the torso's end pose here).
+    is never within beta of the torso's end pose here). Paper Algorithm 1's recovery alone
+    (``selection.escape_contact=false``): the random escape gaits would walk the robot away
+    from the column before any candidate reaches it.
     """
     runner = _runner(
         "rf_qd", "arena.kind=room", "arena.columns=[[0.45, 0.0]]", "loop.budget=40", "loop.random_init=30",
-        "loop.retrain_every=10",
+        "loop.retrain_every=10", "selection.escape_contact=false",
     )
     rows = [runner.step() for _ in range(40)]
     pairs = [(a, b) for a, b in zip(rows, rows[1:]) if a["num_filled"] > 0]
@@ -222,3 +224,21 @@ def test_rf_qd_recovers_after_a_collision():
     assert len([a for a, _ in followed if a["mode"] == "candidate"]) >= 1  # and an RF-QD candidate did
     assert all(b["mode"] == "recovery" for _, b in followed)
     assert all(b["mode"] != "recovery" for a, b in pairs if not a["collided"])
+
+
+def test_a_pinned_robot_escapes_with_random_gaits():
+    """Recovery moves are never archived: without ``selection.escape_contact`` the pinned robot
+    repeats a failing one forever; with it a random gait follows each collided recovery move."""
+    runs = {}
+    for escape in ("false", "true"):
+        extra = ["seed=0", "loop.random_init=50", "loop.budget=40", f"selection.escape_contact={escape}"]
+        runner = _runner("rf_qd", *PINNED_ROOM, *extra)
+        runs[escape] = [runner.step() for _ in range(40)]
+    stuck, free = runs["false"], runs["true"]
+    assert all(r["mode"] == "recovery" and r["collided"] for r in stuck[2:]) and stuck[-1]["num_filled"] == 2
+    assert [r["mode"] for r in free[:4]] == ["random", "random", "recovery", "escape"]
+    for a, b in zip(free, free[1:]):
+        if a["mode"] == "recovery" and a["collided"]:
+            assert b["mode"] == "escape"
+    assert free[-1]["num_filled"] > 10 and sum(not r["collided"] for r in free) > 20
+    assert free[-1]["recovery_steps"] == sum(r["mode"] in ("recovery", "escape") for r in free)

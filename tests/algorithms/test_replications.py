@@ -20,7 +20,7 @@ from rfqd_jax.config import ArenaConfig, Config, ControllerConfig, ModelConfig, 
 from rfqd_jax.model.replay_buffer import init_buffer
 from rfqd_jax.model.training import init_model_state, train
 from rfqd_jax.world.scene import build_scene
-from tests.helpers import compile_count, tripod_params
+from tests.helpers import PINNED_ROOM, compile_count, tripod_params
 from tests.test_checkpoint import TINY
 
 SEEDS = [0, 1]
@@ -87,6 +87,21 @@ def test_rf_qd_batched_equals_sequential_runs():
     assert [(r.epochs, r.best_epoch, r.num_train) for r in batched.last_train_reports] == [
         (r.epochs, r.best_epoch, r.num_train) for r in reports
     ]
+
+
+def test_escapes_of_a_pinned_seed_batched_equal_sequential_runs():
+    """Seed 0 is pinned among its columns (``tests/algorithms/test_loop.py``): its escape gaits, in
+    the random initialisation and after it, are the sequential run's, beside seed 1's other modes."""
+    config = _config("rf_qd", *PINNED_ROOM)
+    sequential, runners = zip(*(_sequential(config, s) for s in SEEDS))
+    batched = BatchedRunner(config, SEEDS)
+    rows = [batched.step() for _ in range(EVALUATIONS)]
+    _assert_same_rows(rows, list(sequential))
+    _assert_same_archives(batched, list(runners))
+    modes = [r[0]["mode"] for r in rows]
+    init = config.loop.random_init
+    assert "escape" in modes[:init] and "escape" in modes[init:], modes
+    assert any(r[0]["mode"] == "escape" and r[1]["mode"] != "escape" for r in rows)
 
 
 def test_refill_on_fallback_refills_where_the_run_would_fall_back_and_batched_equals_sequential():
