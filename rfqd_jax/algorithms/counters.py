@@ -14,7 +14,7 @@ class Counters:
         evaluations: behaviours executed in the world (recovery ones included).
         resets: emulated manual resets.
         steps_outside: evaluations that ended outside the safe region.
-        recovery_steps: evaluations chosen by the recovery policy.
+        recovery_steps: evaluations chosen by the recovery policy (its escape gaits included).
         collisions: evaluations that touched a wall or a column.
         fallbacks: selections where no candidate passed the safety constraint.
         discarded_nan: evaluations discarded because the simulator went non-finite.

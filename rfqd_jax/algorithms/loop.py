@@ -229,7 +229,7 @@ def record(
 ) -> tuple[Ledger, dict[str, Array]]:
     """One run's bookkeeping of an executed genotype ``params`` (36,), traced in both runners' jits.
 
-    Updates the start-state sum, the replay buffer, the collision flag and (if ``archivable`` ()
+    Updates the start-state sum, the replay buffer, the collision flags and (if ``archivable`` ()
     bool, traced: a recovery move is not) the real archive. The archive summary is left to the
     caller: the batched runner computes it seed by seed (a vmapped sum over the cells rounds
     differently).

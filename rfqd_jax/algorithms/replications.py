@@ -86,7 +86,7 @@ MODES = ("random", "variation", "recovery", "candidate", "escape")
 RANDOM, VARIATION, RECOVERY, CANDIDATE, ESCAPE = range(len(MODES))
 
 _seed_selection_inputs = jax.jit(jax.vmap(_selection_inputs))
-"""``loop._selection_inputs`` per seed: (S,) distances, collision, any-candidate and any-entry flags."""
+"""``loop._selection_inputs`` per seed: (S,) distances, both collision flags, any-candidate and any-entry flags."""
 
 
 # --------------------------------------------------------------------------- the loop, vmapped
