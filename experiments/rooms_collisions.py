@@ -5,7 +5,7 @@ reports, per number of columns, mean ± std over the seeds:
 
 1. the share of behaviours that collided in each window of evaluations: the random ones first,
    then four equal windows (does the rate fall as the model sees more behaviours?);
-2. per mode (candidate, recovery), behaviours and their share that collided (after the random ones);
+2. per mode (candidate, recovery, escape), behaviours and their share that collided (after the random ones);
 3. for the recovery behaviours, how far from the nearest obstacle they started (the torso centre,
    whose feet reach ``--reach`` m), collided or not.
 
@@ -78,12 +78,13 @@ def main() -> None:
     random_init = load_config(first[0]).loop.random_init
     spans = windows(random_init, args.budget)
     head = ["columns", "seed"] + [f"collided_{a}_{b}" for a, b in spans]
-    head += ["candidates", "candidates_collided", "recoveries", "recoveries_collided", "recovery_start_median", "recovery_start_median_collided"]
+    head += ["candidates", "candidates_collided", "recoveries", "recoveries_collided", "escapes", "escapes_collided"]
+    head += ["recovery_start_median", "recovery_start_median_collided"]
     rate_lines = ["| columns | " + " | ".join(f"{a:,}-{b:,}" for a, b in spans) + " |", "| --- |" + " --- |" * len(spans)]
     mode_lines = [
-        "| columns | candidates | collided (%) | recoveries | collided (%) | recoveries starting within reach, collided / not (%) "
-        "| median start distance, collided / not (m) |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| columns | candidates | collided (%) | recoveries | collided (%) | escapes | collided (%) "
+        "| recoveries starting within reach, collided / not (%) | median start distance, collided / not (m) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     with open(args.results / f"rooms_collisions{args.tag}.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
@@ -100,7 +101,7 @@ def main() -> None:
                     raise SystemExit(f"{d} has logged {rows[-1]['evaluation'] if rows else 0} of {args.budget} evaluations")
                 rates.append(window_rates(rows, spans))
                 by_mode = mode_counts(rows, random_init)
-                counts.append([*by_mode.get("candidate", (0, 0)), *by_mode.get("recovery", (0, 0))])
+                counts.append([*by_mode.get("candidate", (0, 0)), *by_mode.get("recovery", (0, 0)), *by_mode.get("escape", (0, 0))])
                 start, collided = recovery_starts(rows, run_arena(d))
                 dist.append(start)
                 hit.append(collided)
@@ -111,10 +112,10 @@ def main() -> None:
             start, collided = np.concatenate(dist), np.concatenate(hit)
             near = [100 * np.mean(start[m] < args.reach) if m.any() else float("nan") for m in (collided, ~collided)]
             med = [np.median(start[m]) if m.any() else float("nan") for m in (collided, ~collided)]
-            share = [100 * counts[:, i + 1] / np.maximum(counts[:, i], 1) for i in (0, 2)]
+            share = [100 * counts[:, i + 1] / np.maximum(counts[:, i], 1) for i in (0, 2, 4)]
             mode_lines.append(
                 f"| {n} | {mean_std(counts[:, 0])} | {mean_std(share[0])} | {mean_std(counts[:, 2])} | {mean_std(share[1])} "
-                f"| {near[0]:.0f} / {near[1]:.0f} | {med[0]:.2f} / {med[1]:.2f} |"
+                f"| {mean_std(counts[:, 4])} | {mean_std(share[2])} | {near[0]:.0f} / {near[1]:.0f} | {med[0]:.2f} / {med[1]:.2f} |"
             )
     text = "\n".join([
         f"RF-QD in the rooms, {seeds} seeds, {args.budget:,} evaluations: the share of behaviours that collided "
