@@ -188,6 +188,11 @@ def _selection_inputs(
     }
 
 
+def random_genotype(key: PRNGKey) -> Array:
+    """A uniformly random genotype (36,): the random initialisation's gaits and the escape gaits."""
+    return jax.random.uniform(key, (NUM_PARAMS,))
+
+
 @jax.jit
 def _recovery_genotype(pose: Array, real: Repertoire, arena: arenas.Arena) -> Array:
     """Genotype (36,) of the real-archive entry that :func:`recover` picks from ``pose`` (3,).
@@ -389,11 +394,11 @@ class Runner:
         """A random gait (36,) after a recovery move that collided (``selection.escape_contact``);
         a recovery step, archived if valid."""
         self.counters.recovery_steps += 1
-        return jax.random.uniform(key, (NUM_PARAMS,)), self._not_imagined, "escape", True
+        return random_genotype(key), self._not_imagined, "escape", True
 
     def _random(self, key: PRNGKey) -> tuple[Array, Array, str, bool]:
         """A uniformly random genotype (36,): the random initialisation."""
-        return jax.random.uniform(key, (NUM_PARAMS,)), self._not_imagined, "random", True
+        return random_genotype(key), self._not_imagined, "random", True
 
     def _select(self, pose: Array, cand: CandidateBuffer) -> tuple[Selection, CandidateBuffer, Array, Array]:
         """The selection policy over ``cand``: its choice, the buffer without it, genotype (36,), disagreement ()."""

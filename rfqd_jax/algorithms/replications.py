@@ -63,13 +63,13 @@ from rfqd_jax.algorithms.loop import (
     count_outcome,
     init_arrays,
     log_row,
+    random_genotype,
     record,
     rescore,
     step_keys,
 )
 from rfqd_jax.algorithms.resets import needs_reset, reset_rule
 from rfqd_jax.config import Config, VariationConfig
-from rfqd_jax.controller import NUM_PARAMS
 from rfqd_jax.model.seed_training import train_seeds
 from rfqd_jax.model.training import TrainReport
 from rfqd_jax.qd.map_elites import ask
@@ -124,7 +124,7 @@ def _step_keys(keys: PRNGKey, evaluation: Array) -> PRNGKey:
 @jax.jit
 def _random_choice(keys: PRNGKey) -> Choice:
     """Uniformly random genotypes from the (S,) keys (random-init phase)."""
-    return _uniform_choice(jax.vmap(lambda k: jax.random.uniform(k, (NUM_PARAMS,)))(keys), RANDOM)
+    return _uniform_choice(jax.vmap(random_genotype)(keys), RANDOM)
 
 
 @jax.jit
@@ -195,7 +195,7 @@ def _candidate_choice(
         has_candidates = jnp.any(cand.mask)
         offspring = ask(key, real, variation)[0]
         recovery = _recovery_genotype(pose, real, ar)
-        escape = jax.random.uniform(key, (NUM_PARAMS,))
+        escape = random_genotype(key)
         if algorithm == "rf_qd":
             chosen, remaining, params, disagreement = select_and_take(pose, cand, real, ar, selection, novelty_k)
             fallback = chosen.fallback & has_candidates & ~rec & ~esc
