@@ -236,6 +236,7 @@ class RunCheckpoints:
             raise _Damaged(type(err).__name__) from err
         if _digest(tree) != meta.get("digest"):
             raise _Damaged("digest mismatch")
+        _check_shapes(step, tree, template, python, runner)
         return python, tree
 
 
@@ -254,6 +255,34 @@ def _check_belongs(python: dict[str, Any], runner: AnyRunner, allow_config_chang
         raise CheckpointError(
             f"the run was started with a different config (changed: {', '.join(changed)}); "
             "pass --allow-config-change to resume anyway"
+        )
+
+
+def _check_shapes(step: int, tree: dict[str, Any], template: dict[str, Any], python: dict[str, Any], runner: AnyRunner) -> None:
+    """Raise :class:`CheckpointError` if checkpoint ``step`` cannot continue in ``runner``'s arrays.
+
+    Orbax restores the shapes it saved whatever the template, so a resume with
+    ``--allow-config-change`` and a key that sizes the run state (``model.hidden_sizes``,
+    ``imagination.batch_size``, ...) would go on with the old arrays under the new config.
+    ``model.replay_capacity`` may change while the ring has not wrapped and its transitions
+    fit the new capacity: their slots are then the same in both.
+    """
+    changed = ", ".join(sorted(_diff(_what_it_computes(_with_defaults(python["config"])), _what_it_computes(_as_saved(runner.config)))))
+    because = f" (config changed: {changed})" if changed else ""
+    saved_leaves = jax.tree_util.tree_flatten_with_path(tree)[0]
+    for (path, saved), wanted in zip(saved_leaves, jax.tree_util.tree_leaves(template), strict=True):
+        if np.shape(saved) != np.shape(wanted):
+            raise CheckpointError(
+                f"checkpoint {step} holds {jax.tree_util.keystr(path)} of shape {np.shape(saved)}, this config's run "
+                f"state {np.shape(wanted)}{because}: a key that sizes the run state cannot change on resume"
+            )
+    count = int(np.max(np.asarray(tree["arrays"].buffer.count)))
+    before = python["config"].get("model", {}).get("replay_capacity", runner.config.model.replay_capacity)
+    now = runner.config.model.replay_capacity
+    if now != before and count > min(before, now):
+        raise CheckpointError(
+            f"checkpoint {step} holds {count} transitions in a ring of {before}: model.replay_capacity "
+            f"cannot become {now} (it may change only while the ring holds fewer transitions than either capacity)"
         )
 
 

@@ -95,6 +95,33 @@ def test_resume_with_another_config_is_refused(tmp_path: Path):
     assert store.restore(other, allow_config_change=True).evaluation == 1
 
 
+def test_a_config_change_that_resizes_the_run_state_is_refused_even_when_allowed(tmp_path: Path):
+    runner = _runner()
+    runner.step()
+    store = RunCheckpoints(tmp_path, keep=1)
+    store.save(runner)
+    wider = _runner("model.hidden_sizes=[32, 32]")
+    with pytest.raises(CheckpointError, match=r"of shape \(.*16.*\), this config's run state \(.*32.*\) \(config changed: model.hidden_sizes\)"):
+        store.restore(wider, allow_config_change=True)
+
+
+@pytest.mark.parametrize(("saved", "resumed", "allowed"), [(4000, 2000, True), (4000, 300, False), (100, 200, False)])
+def test_the_replay_capacity_may_change_only_before_the_ring_wraps(tmp_path: Path, saved: int, resumed: int, allowed: bool):
+    """12 behaviours put 360 transitions in the ring: they fit 4,000 and 2,000 slots alike, not 300; 100 has wrapped."""
+    runner = _runner(f"model.replay_capacity={saved}")
+    store, _ = _saved_at_12(runner, tmp_path)
+    other = _runner(f"model.replay_capacity={resumed}")
+    if allowed:
+        assert store.restore(other, allow_config_change=True).evaluation == 12
+        assert other.arrays.buffer.capacity == resumed
+        np.testing.assert_array_equal(
+            np.asarray(other.arrays.buffer.inputs)[:360], np.asarray(runner.arrays.buffer.inputs)[:360]
+        )
+    else:
+        with pytest.raises(CheckpointError, match="replay_capacity|of shape"):
+            store.restore(other, allow_config_change=True)
+
+
 def test_a_checkpoint_older_than_a_config_key_resumes_with_its_default(tmp_path: Path, monkeypatch):
     """A checkpoint written before ``selection.refill_on_fallback`` and the ``fallback_refills``
     counter existed resumes (the counter from 0); setting the key on is a change."""
