@@ -8,7 +8,8 @@ evaluation 0, every ``loop.checkpoint_every`` evaluations and on SIGINT/SIGTERM,
 ``trajectory.png`` and ``curves.png``. ``--resume RUN_DIR`` continues a run from its newest
 intact checkpoint, exactly as the uninterrupted run would have gone on; ``--resume RUN_DIR
 loop.budget=N`` extends a finished run to N evaluations (the ``loop`` bookkeeping keys may change
-on resume, any other setting needs ``--allow-config-change``). An invalid config
+on resume, any other setting needs ``--allow-config-change``, and one that resizes the run
+state is refused even with it). An invalid config
 prints one line naming the key and what is allowed, and exits with status 2.
 
 ``--seeds SPEC`` (e.g. ``0-9`` or ``0,3,7``) runs those seeds as batched replications in one
