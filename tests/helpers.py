@@ -1,5 +1,6 @@
 """What the tests share: genotypes with known behaviour, a count of JAX traces and compilations."""
 
+import collections
 import contextlib
 from collections.abc import Callable, Iterator
 
@@ -15,11 +16,14 @@ from then on every recovery move collides (experiments/RESULTS.md, rooms at 1,00
 
 _COMPILES = {"count": 0}
 _EVENTS = ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/backend_compile_duration")
+_BACKEND_COMPILES: collections.Counter[str] = collections.Counter()
 
 
 def _count_compiles(event: str, duration: float, **kwargs: object) -> None:
     if event in _EVENTS:
         _COMPILES["count"] += 1
+    if event == _EVENTS[1]:
+        _BACKEND_COMPILES[str(kwargs.get("fun_name", ""))] += 1
 
 
 jax.monitoring.register_event_duration_secs_listener(_count_compiles)
@@ -30,6 +34,16 @@ def compile_count() -> int:
     equal before and after a stretch of code means nothing was traced or compiled in it. Both
     are counted: a function traced once still compiles again for arguments placed differently."""
     return _COMPILES["count"]
+
+
+def compilations(fun: Callable[..., object]) -> int:
+    """XLA compilations (persistent-cache hits included) of the jitted ``fun`` in this process so
+    far, found by its name: the public counterpart of a jitted function's private cache size.
+    Another jitted function of the same name compiled in the same stretch counts too. Asked
+    before ``fun`` ever compiled (or of a name jit does not report), it fails rather than say 0."""
+    name = f"jit({getattr(fun, '__name__', fun)})"
+    assert _BACKEND_COMPILES[name] > 0, f"{name} has not compiled in this process: call it first"
+    return _BACKEND_COMPILES[name]
 
 
 @contextlib.contextmanager

@@ -21,7 +21,7 @@ from rfqd_jax.algorithms.loop import Runner
 from rfqd_jax.algorithms.replications import BatchedRunner
 from rfqd_jax.config import Config, ConfigError, load_config
 from rfqd_jax.sharding import AXIS, leading_sharding, make_mesh, mesh_from_config, process_seeds, shard_leading
-from tests.helpers import compile_count
+from tests.helpers import compilations, compile_count
 from tests.test_checkpoint import TINY
 
 SEEDS = [0, 1, 2, 3]
@@ -187,7 +187,7 @@ def check_sequential_mjx() -> None:
     rows = [runner.step() for _ in range(10)]
     modes = [r["mode"] for r in rows]
     assert modes[:9] == ["random"] * 8 + ["candidate"] and runner.counters.refills >= 1
-    assert loop._record._cache_size() == 1
+    assert compilations(loop._record) == 1
     assert runner.arrays.real.genotypes.sharding == runner.placement
     assert all(math.isfinite(r["x"]) for r in rows)
 

@@ -15,6 +15,7 @@ from rfqd_jax.model.imagination import Prediction
 from rfqd_jax.model.training import ModelState, init_model_state
 from rfqd_jax.qd import cma_emitter as cma
 from rfqd_jax.qd.repertoire import Repertoire, add, grid_repertoire, repertoire_from_config
+from tests.helpers import compilations
 
 SMALL = [
     "model.hidden_sizes=[32, 32]",
@@ -68,10 +69,10 @@ def test_cma_imagination_compiles_once_and_depends_only_on_its_inputs() -> None:
     real, model_state = world(0)
     other_real, other_model = world(1)
     first = candidate_disagreement("cma_max_disagreement", jax.random.key(5), real, model_state)
-    compiled = imagined_repertoire._cache_size()
+    compiled = compilations(imagined_repertoire)
     second = candidate_disagreement("cma_max_disagreement", jax.random.key(6), other_real, other_model)
     again = candidate_disagreement("cma_max_disagreement", jax.random.key(5), real, model_state)
-    assert imagined_repertoire._cache_size() == compiled
+    assert compilations(imagined_repertoire) == compiled
     assert not np.array_equal(first, second)
     np.testing.assert_array_equal(first, again)
 

@@ -13,6 +13,7 @@ from rfqd_jax.controller import target_trajectory
 from rfqd_jax.model.imagination import imagine, mean_pose, pairwise_disagreement
 from rfqd_jax.model.normalizer import Normalizer
 from rfqd_jax.model.training import init_model_state
+from tests.helpers import compilations
 
 
 @pytest.fixture(autouse=True)
@@ -160,10 +161,10 @@ def test_no_recompilation_with_new_inputs():
     config = ModelConfig(ensemble_size=2, hidden_sizes=(8,), model_step=3)
     first = init_model_state(jax.random.key(0), config)
     out = imagine(first, random_params(5, 0), jnp.zeros(46), config, CTRL, DT, 30)
-    size = imagine._cache_size()
+    size = compilations(imagine)
     second = init_model_state(jax.random.key(1), config)
     second = second.replace(input_normalizer=second.input_normalizer.replace(std=second.input_normalizer.std * 2))
     again = imagine(second, random_params(5, 1), jnp.ones(46), config, CTRL, DT, 30)
-    assert imagine._cache_size() == size
+    assert compilations(imagine) == size
     assert again.fitness.shape == (5,) and again.fitness.dtype == jnp.float32
     assert not np.allclose(out.final_pose, again.final_pose)

@@ -19,6 +19,7 @@ from rfqd_jax.model.training import (
     train,
     train_epoch,
 )
+from tests.helpers import compilations
 
 
 @pytest.fixture(autouse=True)
@@ -167,10 +168,10 @@ def test_no_recompilation_as_the_buffer_fills():
     small, full = synthetic_buffer(x[:50], y[:50]), synthetic_buffer(x, y)
     state, _ = train_epoch(fit_normalizers(state, small), small, jax.random.key(1), SMALL)
     evaluate(state, small, holdout_mask(small, 0.1), SMALL)
-    sizes = (train_epoch._cache_size(), evaluate._cache_size(), fit_normalizers._cache_size())
+    sizes = tuple(compilations(f) for f in (train_epoch, evaluate, fit_normalizers))
     state, _ = train_epoch(fit_normalizers(state, full), full, jax.random.key(2), SMALL)
     evaluate(state, full, holdout_mask(full, 0.1), SMALL)
-    assert (train_epoch._cache_size(), evaluate._cache_size(), fit_normalizers._cache_size()) == sizes
+    assert tuple(compilations(f) for f in (train_epoch, evaluate, fit_normalizers)) == sizes
 
 
 def test_model_state_checkpoint_round_trip(tmp_path):

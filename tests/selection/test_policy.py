@@ -11,6 +11,7 @@ import pytest
 from rfqd_jax.arenas import build_arena
 from rfqd_jax.config import ArenaConfig, SelectionConfig
 from rfqd_jax.selection.policy import CandidateView, SelectionParams, remove, select
+from tests.helpers import compilations
 
 CIRCLE = build_arena(ArenaConfig(kind="circle", radius=2.0), seed=0)
 
@@ -121,7 +122,7 @@ def test_remove_empties_one_slot():
 def test_select_does_not_recompile_for_new_values():
     view = _view(MOVES, novelty=[0.1, 0.2, 0.3, 0.4], disagreement=[1.0, 2.0, 3.0, 4.0])
     select(jnp.array([0.3, 0.2, 0.1]), view, CIRCLE, _params("minimal", beta=0.1, novelty_weight=1.0))
-    compiled = select._cache_size()
+    compiled = compilations(select)
     other_arena = build_arena(ArenaConfig(kind="circle", radius=3.0), seed=0)
     other_view = dataclasses.replace(view, novelty=view.novelty[::-1], mask=jnp.array([True, False, True, True]))
     for pose, arena, params in [
@@ -129,9 +130,9 @@ def test_select_does_not_recompile_for_new_values():
         (jnp.array([0.0, 0.0, 0.0]), other_arena, _params("minimal", safety_weight=1.0, disagreement_weight=-1.0)),
     ]:
         select(pose, other_view, arena, params)
-    assert select._cache_size() == compiled
+    assert compilations(select) == compiled
     select(jnp.zeros(3), view, CIRCLE, _params("contextual"))  # a new static choice compiles once
-    assert select._cache_size() == compiled + 1
+    assert compilations(select) == compiled + 1
 
 
 def test_unknown_constraint_is_refused_outside_jit():
