@@ -39,6 +39,15 @@ def _saved_at_12(runner: Runner | BatchedRunner, tmp_path: Path) -> tuple[RunChe
     return store, [runner.step() for _ in range(8)]
 
 
+def _saved_at_1(tmp_path: Path) -> RunCheckpoints:
+    """A run of :data:`TINY` checkpointed after its first evaluation."""
+    runner = _runner()
+    runner.step()
+    store = RunCheckpoints(tmp_path, keep=1)
+    store.save(runner)
+    return store
+
+
 def test_restore_continues_exactly(tmp_path: Path):
     runner = _runner()
     store, expected = _saved_at_12(runner, tmp_path)
@@ -85,10 +94,7 @@ def test_damaged_newest_checkpoint_falls_back_to_the_previous(tmp_path: Path):
 
 
 def test_resume_with_another_config_is_refused(tmp_path: Path):
-    runner = _runner()
-    runner.step()
-    store = RunCheckpoints(tmp_path, keep=1)
-    store.save(runner)
+    store = _saved_at_1(tmp_path)
     other = _runner("selection.novelty_weight=0.5")
     with pytest.raises(CheckpointError, match="selection.novelty_weight"):
         store.restore(other)
@@ -96,10 +102,7 @@ def test_resume_with_another_config_is_refused(tmp_path: Path):
 
 
 def test_a_config_change_that_resizes_the_run_state_is_refused_even_when_allowed(tmp_path: Path):
-    runner = _runner()
-    runner.step()
-    store = RunCheckpoints(tmp_path, keep=1)
-    store.save(runner)
+    store = _saved_at_1(tmp_path)
     wider = _runner("model.hidden_sizes=[32, 32]")
     with pytest.raises(CheckpointError, match=r"of shape \(.*16.*\), this config's run state \(.*32.*\) \(config changed: model.hidden_sizes\)"):
         store.restore(wider, allow_config_change=True)
