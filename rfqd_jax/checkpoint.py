@@ -248,14 +248,17 @@ def _check_belongs(python: dict[str, Any], runner: AnyRunner, allow_config_chang
         raise CheckpointError(f"the checkpoint holds seeds {found}, not {runner.seeds}")
     if not batched and "seeds" in python:
         raise CheckpointError(f"the checkpoint holds batched replications of seeds {python['seeds']}")
-    saved = _what_it_computes(_with_defaults(python["config"]))
-    current = _what_it_computes(_as_saved(runner.config))
-    if saved != current and not allow_config_change:
-        changed = sorted(_diff(saved, current))
+    changed = _config_changes(python, runner)
+    if changed and not allow_config_change:
         raise CheckpointError(
             f"the run was started with a different config (changed: {', '.join(changed)}); "
             "pass --allow-config-change to resume anyway"
         )
+
+
+def _config_changes(python: dict[str, Any], runner: AnyRunner) -> list[str]:
+    """The dotted keys, sorted, whose checkpointed value differs from ``runner.config`` (bookkeeping and ``parallel`` aside)."""
+    return sorted(_diff(_what_it_computes(_with_defaults(python["config"])), _what_it_computes(_as_saved(runner.config))))
 
 
 def _check_shapes(step: int, tree: dict[str, Any], template: dict[str, Any], python: dict[str, Any], runner: AnyRunner) -> None:
@@ -267,8 +270,8 @@ def _check_shapes(step: int, tree: dict[str, Any], template: dict[str, Any], pyt
     ``model.replay_capacity`` may change while the ring has not wrapped and its transitions
     fit the new capacity: their slots are then the same in both.
     """
-    changed = ", ".join(sorted(_diff(_what_it_computes(_with_defaults(python["config"])), _what_it_computes(_as_saved(runner.config)))))
-    because = f" (config changed: {changed})" if changed else ""
+    changed = _config_changes(python, runner)
+    because = f" (config changed: {', '.join(changed)})" if changed else ""
     saved_leaves = jax.tree_util.tree_flatten_with_path(tree)[0]
     for (path, saved), wanted in zip(saved_leaves, jax.tree_util.tree_leaves(template), strict=True):
         if np.shape(saved) != np.shape(wanted):
