@@ -1,17 +1,21 @@
 """benchmarks/gpu/pack_runs.sh: what a GPU call brings back of its runs, also when it is cut short."""
 
 import subprocess
+import sys
 import tarfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _bash(script: str, runs: Path, out: Path, snapshot: float = 0.5) -> None:
-    env = {"PATH": "/usr/bin:/bin", "RUNS_DIR": str(runs), "OUT": str(out), "SNAPSHOT": str(snapshot)}
+def _bash(script: str, runs: Path, out: Path, snapshot: float = 0.5) -> str:
+    """``script`` after sourcing pack_runs.sh; its stdout. ``python3`` is this test's interpreter (rfqd_jax installed)."""
+    path = f"{Path(sys.executable).parent}:/usr/bin:/bin"
+    env = {"PATH": path, "RUNS_DIR": str(runs), "OUT": str(out), "SNAPSHOT": str(snapshot)}
     proc = subprocess.run(["bash", "-c", f"source benchmarks/gpu/pack_runs.sh\n{script}"], cwd=ROOT, env=env,
-                          capture_output=True, text=True, timeout=60)
+                          capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
+    return proc.stdout
 
 
 def _log(path: Path, rows: int) -> None:
@@ -59,3 +63,25 @@ def test_no_runs_yet_packs_nothing(tmp_path):
     (tmp_path / "empty").mkdir()  # the sweep made its directory, no variant's yet
     _bash("pack_runs", tmp_path / "empty", out)
     assert [p.name for p in out.iterdir()] == ["progress.txt"]
+
+
+def test_runs_brought_back_earlier_are_unpacked_and_only_the_finished_ones_kept(tmp_path):
+    """Seeds made in one session, committed as its tarball, are skipped by a later call; a run the
+    time limit stopped (an archive, too few rows) or killed (no archive) is dropped to start again."""
+    made, out, carried = tmp_path / "earlier", tmp_path / "out", tmp_path / "gpu_runs"
+    for d in (out, carried):
+        d.mkdir()
+    for seed, rows, archive in [(0, 5, True), (1, 3, True), (2, 5, False)]:
+        _log(made / "rf_qd" / f"seed{seed}" / "metrics.csv", rows)
+        if archive:
+            (made / "rf_qd" / f"seed{seed}" / "archive.npz").write_bytes(b"npz")
+    _bash("pack_runs", made, out)
+    (tarball,) = out.glob("runs_rf_qd.tar.*")
+    tarball.rename(carried / tarball.name)
+    runs = tmp_path / "table1_gpu"
+    printed = _bash(f"unpack_runs {carried} 5", runs, out)
+    assert sorted(p.name for p in (runs / "rf_qd").iterdir()) == ["seed0"]
+    assert (runs / "rf_qd" / "seed0" / "metrics.csv").read_text() == (made / "rf_qd" / "seed0" / "metrics.csv").read_text()
+    assert "unfinished, dropped" in printed and f"{runs}/rf_qd/seed1" in printed
+    _bash(f"unpack_runs {tmp_path / 'nothing'} 5", tmp_path / "fresh", out)  # nothing carried: nothing made
+    assert not (tmp_path / "fresh").exists()

@@ -22,6 +22,29 @@ pack_runs() {
   done
 }
 
+# unpack_runs DIR BUDGET: the runs_<variant>.tar.* that an earlier call brought back, committed
+# in DIR (experiments/gpu_runs/), into $RUNS_DIR, keeping the runs finished at BUDGET: the
+# scripts skip those, so the seeds of a variant can be made over several sessions (5 in one
+# call, the other 5 in a later one). An unfinished run is dropped: no checkpoint of it came back.
+unpack_runs() {
+  local f
+  for f in "$1"/runs_*.tar.*; do
+    [ -e "$f" ] || continue
+    mkdir -p "$RUNS_DIR" && tar xf "$f" -C "$RUNS_DIR"
+  done
+  [ -d "$RUNS_DIR" ] || return 0
+  python3 -c "
+import shutil, sys
+from pathlib import Path
+sys.path.insert(0, 'experiments')
+from common import finished
+for run in sorted(Path(sys.argv[1]).glob('*/seed*')):
+    keep = finished(run, int(sys.argv[2]))
+    print(('carried, finished: ' if keep else 'carried, unfinished, dropped: ') + str(run))
+    keep or shutil.rmtree(run)
+" "$RUNS_DIR" "$2"
+}
+
 # a pack every SNAPSHOT s (default 60) in the background; TERM ends the loop between packs (a
 # pack under way finishes first), so stop_snapshots leaves no two packs at once
 start_snapshots() {

@@ -12,13 +12,17 @@
 # budget extends them (a fresh machine starts them again; checkpoints are too large for $OUT).
 # The logs are also packed every SNAPSHOT s (default 60) while the runs go on: a call that the
 # device's time limit stops before T1 still brings back its runs up to their last snapshot, and
-# $OUT/progress.txt each run's evaluations at every snapshot.
+# $OUT/progress.txt each run's evaluations at every snapshot. Runs an earlier call brought back
+# and that are committed under RUNS_IN (default experiments/gpu_runs/, runs_<variant>.tar.*) are
+# unpacked first; those finished at the last of BUDGETS are skipped (pack_runs.sh, unpack_runs).
 source benchmarks/gpu/prelude.sh
 export XLA_PYTHON_CLIENT_PREALLOCATE=false
 # every budget starts its runs' processes again: a shared compilation cache spares them (and a
 # later call) compiling the same programs again
 export JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=0
 source benchmarks/gpu/pack_runs.sh
+budgets=(${BUDGETS:-3000})
+unpack_runs "${RUNS_IN:-experiments/gpu_runs}" "${budgets[-1]}"
 start_snapshots
 cd experiments
 # timeout signals its whole process group, so the per-seed worker processes stop with it
