@@ -211,7 +211,7 @@ class RunCheckpoints:
         # Checkpoints written before python_digest existed carry only the array digest.
         if meta.get("python_digest", _json_digest(python)) != _json_digest(python):
             raise _Damaged("digest mismatch")
-        _check_belongs(python, runner, allow_config_change)
+        changed = _check_belongs(python, runner, allow_config_change)
         # Damaged array files are caught here, before orbax reads them: a failed orbax read
         # leaves tensorstore callbacks that print tracebacks at exit. (A checkpoint killed
         # before its file digests were written relies on the array digest below.)
@@ -236,12 +236,13 @@ class RunCheckpoints:
             raise _Damaged(type(err).__name__) from err
         if _digest(tree) != meta.get("digest"):
             raise _Damaged("digest mismatch")
-        _check_shapes(step, tree, template, python, runner)
+        _check_shapes(step, tree, template, python, runner, changed)
         return python, tree
 
 
-def _check_belongs(python: dict[str, Any], runner: AnyRunner, allow_config_change: bool) -> None:
-    """Raise :class:`CheckpointError` if the checkpoint is of other seeds or another config."""
+def _check_belongs(python: dict[str, Any], runner: AnyRunner, allow_config_change: bool) -> list[str]:
+    """Raise :class:`CheckpointError` if the checkpoint is of other seeds or another config;
+    return the config keys that changed (empty, or allowed by ``allow_config_change``)."""
     batched = isinstance(runner, BatchedRunner)
     if batched and python.get("seeds") != runner.seeds:
         found = python.get("seeds", "of a single-seed run")
@@ -254,6 +255,7 @@ def _check_belongs(python: dict[str, Any], runner: AnyRunner, allow_config_chang
             f"the run was started with a different config (changed: {', '.join(changed)}); "
             "pass --allow-config-change to resume anyway"
         )
+    return changed
 
 
 def _config_changes(python: dict[str, Any], runner: AnyRunner) -> list[str]:
@@ -261,16 +263,18 @@ def _config_changes(python: dict[str, Any], runner: AnyRunner) -> list[str]:
     return sorted(_diff(_what_it_computes(_with_defaults(python["config"])), _what_it_computes(_as_saved(runner.config))))
 
 
-def _check_shapes(step: int, tree: dict[str, Any], template: dict[str, Any], python: dict[str, Any], runner: AnyRunner) -> None:
+def _check_shapes(
+    step: int, tree: dict[str, Any], template: dict[str, Any], python: dict[str, Any], runner: AnyRunner, changed: list[str]
+) -> None:
     """Raise :class:`CheckpointError` if checkpoint ``step`` cannot continue in ``runner``'s arrays.
 
     Orbax restores the shapes it saved whatever the template, so a resume with
     ``--allow-config-change`` and a key that sizes the run state (``model.hidden_sizes``,
     ``imagination.batch_size``, ...) would go on with the old arrays under the new config.
     ``model.replay_capacity`` may change while the ring has not wrapped and its transitions
-    fit the new capacity: their slots are then the same in both.
+    fit the new capacity: their slots are then the same in both. ``changed``: the config keys
+    that differ from the checkpoint's (:func:`_check_belongs`), named in the message.
     """
-    changed = _config_changes(python, runner)
     because = f" (config changed: {', '.join(changed)})" if changed else ""
     saved_leaves = jax.tree_util.tree_flatten_with_path(tree)[0]
     for (path, saved), wanted in zip(saved_leaves, jax.tree_util.tree_leaves(template), strict=True):
