@@ -108,20 +108,24 @@ def test_a_config_change_that_resizes_the_run_state_is_refused_even_when_allowed
         store.restore(wider, allow_config_change=True)
 
 
-@pytest.mark.parametrize(("saved", "resumed", "allowed"), [(4000, 2000, True), (4000, 300, False), (100, 200, False)])
-def test_the_replay_capacity_may_change_only_before_the_ring_wraps(tmp_path: Path, saved: int, resumed: int, allowed: bool):
-    """12 behaviours put 360 transitions in the ring: they fit 4,000 and 2,000 slots alike, not 300; 100 has wrapped."""
+@pytest.mark.parametrize(
+    ("saved", "resumed", "refusal"),
+    [(4000, 2000, None), (4000, 300, r"holds \['arrays'\]\.buffer\.inputs of shape \(360, "), (100, 200, "model.replay_capacity cannot become 200")],
+)
+def test_the_replay_capacity_may_change_only_before_the_ring_wraps(tmp_path: Path, saved: int, resumed: int, refusal: str | None):
+    """12 behaviours put 360 transitions in the ring: they fit 4,000 and 2,000 slots alike, not 300
+    (the saved rows do not fit); 100 has wrapped (the slots would not match)."""
     runner = _runner(f"model.replay_capacity={saved}")
     store, _ = _saved_at_12(runner, tmp_path)
     other = _runner(f"model.replay_capacity={resumed}")
-    if allowed:
+    if refusal is None:
         assert store.restore(other, allow_config_change=True).evaluation == 12
         assert other.arrays.buffer.capacity == resumed
         np.testing.assert_array_equal(
             np.asarray(other.arrays.buffer.inputs)[:360], np.asarray(runner.arrays.buffer.inputs)[:360]
         )
     else:
-        with pytest.raises(CheckpointError, match="replay_capacity|of shape"):
+        with pytest.raises(CheckpointError, match=refusal):
             store.restore(other, allow_config_change=True)
 
 
