@@ -194,6 +194,21 @@ def test_rooms_collisions_split_by_window_and_mode_and_measure_recovery_starts(m
     assert collided.tolist() == [True, False]
 
 
+def test_boundary_time_counts_the_window_after_a_given_evaluation(monkeypatch):
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    from boundary_time import window_stats
+
+    modes = ["random", "candidate", "recovery", "candidate", "candidate"]
+    rows = [
+        {"evaluation": e, "mode": m, "end_distance": d, "fallbacks": f, "steps_outside": o}
+        for e, m, d, f, o in zip(range(1, 6), modes, [0.1, -0.2, 1.0, 0.5, 0.9], [0, 1, 1, 3, 3], [0, 1, 1, 1, 1])
+    ]
+    assert window_stats(rows, 2, 0.5) == pytest.approx({"near_boundary_pct": 100 / 3, "recovery_steps": 1.0, "fallbacks": 2.0, "steps_outside": 0.0})
+    assert window_stats(rows, 0, 0.5) == {"near_boundary_pct": 60.0, "recovery_steps": 1.0, "fallbacks": 3.0, "steps_outside": 1.0}
+    with pytest.raises(ValueError, match="after 5"):
+        window_stats(rows, 5, 0.5)
+
+
 def test_tables_read_a_longer_run_at_the_budget(monkeypatch, tmp_path):
     """A run reused from a sweep of a larger budget is read up to the budget, not to its end."""
     monkeypatch.syspath_prepend(str(EXPERIMENTS))

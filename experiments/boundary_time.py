@@ -1,0 +1,92 @@
+"""Where a sweep's robots spend their time: near the safe area's boundary, recovering, falling back.
+
+Reads every variant of a sweep (``<sweep>/<variant>/seed<s>/``, as every experiment script lays
+its runs out) over the window of evaluations ``(--after, --budget]`` and reports per variant,
+mean ± std over the seeds:
+
+1. the share of behaviours that ended within ``--margin`` m of the boundary (or beyond it);
+2. the recovery behaviours, fallbacks (selections that no candidate passed) and steps outside
+   in the window.
+
+It tests a reading of a table: an emitter that fills more of the archive may walk its robot
+nearer the boundary, where it needs more recovery steps.
+
+    python experiments/boundary_time.py runs/experiments/emitters_cpu1000s5 --after 500 --budget 1000 --tag _cpu1000s5
+
+Writes ``results/boundary_time{tag}.md`` and ``.csv`` (one row per variant x seed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from common import RESULTS, mean_std, metrics
+
+COLUMNS = ["near_boundary_pct", "recovery_steps", "fallbacks", "steps_outside"]
+
+
+def window_stats(rows: list[dict[str, Any]], after: int, margin: float) -> dict[str, float]:
+    """The counts of ``COLUMNS`` over the rows logged after evaluation ``after`` (cumulative counters differenced)."""
+    before = [r for r in rows if r["evaluation"] <= after]
+    inside = [r for r in rows if r["evaluation"] > after]
+    if not inside:
+        raise ValueError(f"no evaluation logged after {after}")
+
+    def gained(key: str) -> float:
+        return float(inside[-1][key] - (before[-1][key] if before else 0))
+
+    near = np.array([r["end_distance"] for r in inside]) <= margin
+    return {
+        "near_boundary_pct": 100.0 * float(near.mean()),
+        "recovery_steps": float(sum(r["mode"] == "recovery" for r in inside)),
+        "fallbacks": gained("fallbacks"),
+        "steps_outside": gained("steps_outside"),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("sweep", type=Path, help="a sweep's run directory (holds <variant>/seed<s>/)")
+    parser.add_argument("--budget", type=int, required=True, help="the window's last evaluation")
+    parser.add_argument("--after", type=int, default=0, help="the window starts after this evaluation")
+    parser.add_argument("--margin", type=float, default=0.5, help="'near the boundary': ending at most this far inside it (m)")
+    parser.add_argument("--tag", default="", help="suffix of the result files")
+    parser.add_argument("--results", type=Path, default=RESULTS, help="where the tables go")
+    args = parser.parse_args()
+    variants = sorted({p.parent.parent.name for p in args.sweep.glob("*/seed*/metrics.csv")})
+    if not variants:
+        raise SystemExit(f"no runs under {args.sweep} (expected <variant>/seed<s>/metrics.csv)")
+    lines = [
+        f"Evaluations {args.after + 1:,}-{args.budget:,} of {args.sweep.name}, mean ± std over the seeds; "
+        f"near the boundary: ending at most {args.margin} m inside it or outside",
+        "",
+        "| variant | seeds | near the boundary (%) | recovery steps | fallbacks | steps outside |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    args.results.mkdir(parents=True, exist_ok=True)
+    with open(args.results / f"boundary_time{args.tag}.csv", "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["variant", "seed", *COLUMNS])
+        for variant in variants:
+            dirs = sorted((args.sweep / variant).glob("seed*"), key=lambda d: int(d.name[4:]))
+            stats = []
+            for d in dirs:
+                rows = metrics(d, args.budget)
+                if not rows or rows[-1]["evaluation"] < args.budget:
+                    raise SystemExit(f"{d} has logged {rows[-1]['evaluation'] if rows else 0} of {args.budget} evaluations")
+                stats.append([window_stats(rows, args.after, args.margin)[k] for k in COLUMNS])
+                writer.writerow([variant, int(d.name[4:]), *(f"{x:.2f}" for x in stats[-1])])
+            table = np.array(stats)
+            lines.append(f"| {variant} | {len(dirs)} | " + " | ".join(mean_std(table[:, i]) for i in range(len(COLUMNS))) + " |")
+    text = "\n".join(lines)
+    (args.results / f"boundary_time{args.tag}.md").write_text(text + "\n")
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
