@@ -203,7 +203,8 @@ def test_boundary_time_counts_the_window_after_a_given_evaluation(monkeypatch):
         {"evaluation": e, "mode": m, "end_distance": d, "fallbacks": f, "steps_outside": o}
         for e, m, d, f, o in zip(range(1, 6), modes, [0.1, -0.2, 1.0, 0.5, 0.9], [0, 1, 1, 3, 3], [0, 1, 1, 1, 1])
     ]
-    assert window_stats(rows, 2, 0.5) == pytest.approx({"near_boundary_pct": 100 / 3, "recovery_steps": 1.0, "fallbacks": 2.0, "steps_outside": 0.0})
+    after_two = {"near_boundary_pct": 100 / 3, "recovery_steps": 1.0, "fallbacks": 2.0, "steps_outside": 0.0}
+    assert window_stats(rows, 2, 0.5) == pytest.approx(after_two)  # 0.5 m counts as near; counters differenced
     assert window_stats(rows, 0, 0.5) == {"near_boundary_pct": 60.0, "recovery_steps": 1.0, "fallbacks": 3.0, "steps_outside": 1.0}
     with pytest.raises(ValueError, match="after 5"):
         window_stats(rows, 5, 0.5)
