@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from common import RESULTS, mean_std, metrics
+from common import RESULTS, mean_std, metrics_to_budget, seed_runs
 
 COLUMNS = ["near_boundary_pct", "recovery_steps", "fallbacks", "steps_outside"]
 
@@ -73,12 +73,10 @@ def main() -> None:
         writer = csv.writer(fh)
         writer.writerow(["variant", "seed", *COLUMNS])
         for variant in variants:
-            dirs = sorted((args.sweep / variant).glob("seed*"), key=lambda d: int(d.name[4:]))
+            dirs = seed_runs(args.sweep / variant)
             stats = []
             for d in dirs:
-                rows = metrics(d, args.budget)
-                if not rows or rows[-1]["evaluation"] < args.budget:
-                    raise SystemExit(f"{d} has logged {rows[-1]['evaluation'] if rows else 0} of {args.budget} evaluations")
+                rows = metrics_to_budget(d, args.budget)
                 stats.append([window_stats(rows, args.after, args.margin)[k] for k in COLUMNS])
                 writer.writerow([variant, int(d.name[4:]), *(f"{x:.2f}" for x in stats[-1])])
             table = np.array(stats)

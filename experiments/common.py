@@ -167,6 +167,19 @@ def metrics(run_dir: Path, budget: int) -> list[dict[str, Any]]:
     return [row for row in read_metrics(run_dir) if row["evaluation"] <= budget]
 
 
+def seed_runs(variant_dir: Path) -> list[Path]:
+    """The ``seed<s>/`` run directories of one variant, in order of seed."""
+    return sorted(variant_dir.glob("seed*"), key=lambda d: int(d.name[4:]))
+
+
+def metrics_to_budget(run_dir: Path, budget: int) -> list[dict[str, Any]]:
+    """:func:`metrics` of a run that has logged all ``budget`` evaluations; exits naming the run if it has fewer."""
+    rows = metrics(run_dir, budget)
+    if not rows or rows[-1]["evaluation"] < budget:
+        raise SystemExit(f"{run_dir} has logged {rows[-1]['evaluation'] if rows else 0} of {budget} evaluations")
+    return rows
+
+
 def run_arena(run_dir: Path) -> Any:
     """The arena of a run, rebuilt from its config (same seed, same columns)."""
     from rfqd_jax import arenas

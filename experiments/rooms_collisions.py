@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from common import RESULTS, mean_std, metrics, run_arena
+from common import RESULTS, mean_std, metrics_to_budget, run_arena, seed_runs
 from rooms import COLUMNS
 
 from rfqd_jax.arenas import signed_distance
@@ -90,15 +90,13 @@ def main() -> None:
         writer = csv.writer(fh)
         writer.writerow(head)
         for n in COLUMNS:
-            dirs = sorted((args.sweep / f"rf_qd-{n}").glob("seed*"), key=lambda d: int(d.name[4:]))
+            dirs = seed_runs(args.sweep / f"rf_qd-{n}")
             if not dirs:
                 continue
             seeds = len(dirs)
             rates, counts, dist, hit = [], [], [], []
             for d in dirs:
-                rows = metrics(d, args.budget)
-                if not rows or rows[-1]["evaluation"] < args.budget:
-                    raise SystemExit(f"{d} has logged {rows[-1]['evaluation'] if rows else 0} of {args.budget} evaluations")
+                rows = metrics_to_budget(d, args.budget)
                 rates.append(window_rates(rows, spans))
                 by_mode = mode_counts(rows, random_init)
                 counts.append([*by_mode.get("candidate", (0, 0)), *by_mode.get("recovery", (0, 0)), *by_mode.get("escape", (0, 0))])

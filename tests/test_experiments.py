@@ -222,6 +222,19 @@ def test_tables_read_a_longer_run_at_the_budget(monkeypatch, tmp_path):
     assert ev.tolist() == [1, 2, 3, 4] and values.shape == (2, 4)
 
 
+def test_an_analysis_reads_the_seeds_in_order_and_exits_on_a_run_short_of_the_budget(monkeypatch, tmp_path):
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    from common import metrics_to_budget, seed_runs
+
+    for seed, rows in [(10, 6), (2, 6), (0, 3)]:
+        (tmp_path / f"seed{seed}").mkdir()
+        (tmp_path / f"seed{seed}" / "metrics.csv").write_text("evaluation\n" + "".join(f"{e}\n" for e in range(1, rows + 1)))
+    assert [d.name for d in seed_runs(tmp_path)] == ["seed0", "seed2", "seed10"]
+    assert [r["evaluation"] for r in metrics_to_budget(tmp_path / "seed2", 4)] == [1, 2, 3, 4]
+    with pytest.raises(SystemExit, match=r"seed0 has logged 3 of 4 evaluations"):
+        metrics_to_budget(tmp_path / "seed0", 4)
+
+
 @pytest.mark.slow
 def test_imagined_disagreement_runs_every_emitter_from_a_finished_runs_checkpoint(per_seed_sweep, tmp_path):
     run = per_seed_sweep / "runs" / "table1_t" / "rf_qd" / "seed0"
