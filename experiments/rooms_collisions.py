@@ -86,6 +86,7 @@ def main() -> None:
         "| recoveries starting within reach, collided / not (%) | median start distance, collided / not (m) |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
+    args.results.mkdir(parents=True, exist_ok=True)
     with open(args.results / f"rooms_collisions{args.tag}.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(head)
