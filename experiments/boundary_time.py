@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from common import RESULTS, mean_std, metrics_to_budget, seed_runs
+from common import RESULTS, mean_std, metrics_to_budget, seed_of, seed_runs, write_table
 
 COLUMNS = ["near_boundary_pct", "recovery_steps", "fallbacks", "steps_outside"]
 
@@ -78,12 +78,10 @@ def main() -> None:
             for d in dirs:
                 rows = metrics_to_budget(d, args.budget)
                 stats.append([window_stats(rows, args.after, args.margin)[k] for k in COLUMNS])
-                writer.writerow([variant, int(d.name[4:]), *(f"{x:.2f}" for x in stats[-1])])
+                writer.writerow([variant, seed_of(d), *(f"{x:.2f}" for x in stats[-1])])
             table = np.array(stats)
             lines.append(f"| {variant} | {len(dirs)} | " + " | ".join(mean_std(table[:, i]) for i in range(len(COLUMNS))) + " |")
-    text = "\n".join(lines)
-    (args.results / f"boundary_time{args.tag}.md").write_text(text + "\n")
-    print(text)
+    write_table(args, "boundary_time", lines)
 
 
 if __name__ == "__main__":

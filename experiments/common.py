@@ -167,9 +167,14 @@ def metrics(run_dir: Path, budget: int) -> list[dict[str, Any]]:
     return [row for row in read_metrics(run_dir) if row["evaluation"] <= budget]
 
 
+def seed_of(run_dir: Path) -> int:
+    """The seed of a ``seed<s>/`` run directory."""
+    return int(run_dir.name[4:])
+
+
 def seed_runs(variant_dir: Path) -> list[Path]:
     """The ``seed<s>/`` run directories of one variant, in order of seed."""
-    return sorted(variant_dir.glob("seed*"), key=lambda d: int(d.name[4:]))
+    return sorted(variant_dir.glob("seed*"), key=seed_of)
 
 
 def metrics_to_budget(run_dir: Path, budget: int) -> list[dict[str, Any]]:

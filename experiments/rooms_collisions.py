@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from common import RESULTS, mean_std, metrics_to_budget, run_arena, seed_runs
+from common import RESULTS, mean_std, metrics_to_budget, run_arena, seed_of, seed_runs, write_table
 from rooms import COLUMNS
 
 from rfqd_jax.arenas import signed_distance
@@ -105,7 +105,7 @@ def main() -> None:
                 dist.append(start)
                 hit.append(collided)
                 medians = [float(np.median(start[m])) if m.any() else float("nan") for m in (~collided, collided)]
-                writer.writerow([n, int(d.name[4:])] + [f"{x:.2f}" for x in rates[-1]] + counts[-1] + [f"{x:.3f}" for x in medians])
+                writer.writerow([n, seed_of(d)] + [f"{x:.2f}" for x in rates[-1]] + counts[-1] + [f"{x:.3f}" for x in medians])
             rates, counts = np.array(rates), np.array(counts, float)
             rate_lines.append(f"| {n} | " + " | ".join(mean_std(rates[:, i]) for i in range(len(spans))) + " |")
             start, collided = np.concatenate(dist), np.concatenate(hit)
@@ -116,14 +116,12 @@ def main() -> None:
                 f"| {n} | {mean_std(counts[:, 0])} | {mean_std(share[0])} | {mean_std(counts[:, 2])} | {mean_std(share[1])} "
                 f"| {mean_std(counts[:, 4])} | {mean_std(share[2])} | {near[0]:.0f} / {near[1]:.0f} | {med[0]:.2f} / {med[1]:.2f} |"
             )
-    text = "\n".join([
+    write_table(args, "rooms_collisions", [
         f"RF-QD in the rooms, {seeds} seeds, {args.budget:,} evaluations: the share of behaviours that collided "
         "(%, mean ± std over the seeds) per window of evaluations", "", *rate_lines, "",
         f"After the {random_init} random behaviours, per mode (counts and shares per seed, mean ± std; the start "
         f"distances pool the seeds; reach {args.reach} m)", "", *mode_lines,
     ])
-    (args.results / f"rooms_collisions{args.tag}.md").write_text(text + "\n")
-    print(text)
 
 
 if __name__ == "__main__":
