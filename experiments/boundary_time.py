@@ -5,7 +5,9 @@ its runs out) over the window of evaluations ``(--after, --budget]`` and reports
 mean ± std over the seeds:
 
 1. the share of behaviours that ended within ``--margin`` m of the boundary (or beyond it);
-2. the recovery behaviours, fallbacks (selections that no candidate passed) and steps outside
+2. how far the selected (non-recovery) behaviours moved the robot, on average (m), which tells a
+   robot that walks nearer the boundary from one whose gaits just travel farther;
+3. the recovery behaviours, fallbacks (selections that no candidate passed) and steps outside
    in the window.
 
 It tests a reading of a table: an emitter that fills more of the archive may walk its robot
@@ -27,7 +29,7 @@ import numpy as np
 
 from common import RESULTS, mean_std, metrics_to_budget, seed_of, seed_runs, write_table
 
-COLUMNS = ["near_boundary_pct", "recovery_steps", "fallbacks", "steps_outside"]
+COLUMNS = ["near_boundary_pct", "travel_m", "recovery_steps", "fallbacks", "steps_outside"]
 
 
 def window_stats(rows: list[dict[str, Any]], after: int, margin: float) -> dict[str, float]:
@@ -41,8 +43,11 @@ def window_stats(rows: list[dict[str, Any]], after: int, margin: float) -> dict[
         return float(inside[-1][key] - (before[-1][key] if before else 0))
 
     near = np.array([r["end_distance"] for r in inside]) <= margin
+    selected = [r for r in inside if r["mode"] != "recovery"]
+    travel = [np.hypot(r["x"] - r["start_x"], r["y"] - r["start_y"]) for r in selected]
     return {
         "near_boundary_pct": 100.0 * float(near.mean()),
+        "travel_m": float(np.mean(travel)) if travel else float("nan"),
         "recovery_steps": float(sum(r["mode"] == "recovery" for r in inside)),
         "fallbacks": gained("fallbacks"),
         "steps_outside": gained("steps_outside"),
@@ -65,8 +70,8 @@ def main() -> None:
         f"Evaluations {args.after + 1:,}-{args.budget:,} of {args.sweep.name}, mean ± std over the seeds; "
         f"near the boundary: ending at most {args.margin} m inside it or outside",
         "",
-        "| variant | seeds | near the boundary (%) | recovery steps | fallbacks | steps outside |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| variant | seeds | near the boundary (%) | travel per selected behaviour (m) | recovery steps | fallbacks | steps outside |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     args.results.mkdir(parents=True, exist_ok=True)
     with open(args.results / f"boundary_time{args.tag}.csv", "w", newline="") as fh:
@@ -80,7 +85,7 @@ def main() -> None:
                 stats.append([window_stats(rows, args.after, args.margin)[k] for k in COLUMNS])
                 writer.writerow([variant, seed_of(d), *(f"{x:.2f}" for x in stats[-1])])
             table = np.array(stats)
-            lines.append(f"| {variant} | {len(dirs)} | " + " | ".join(mean_std(table[:, i]) for i in range(len(COLUMNS))) + " |")
+            lines.append(f"| {variant} | {len(dirs)} | " + " | ".join(mean_std(table[:, i], 2 if k == "travel_m" else 1) for i, k in enumerate(COLUMNS)) + " |")
     write_table(args, "boundary_time", lines)
 
 

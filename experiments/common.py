@@ -237,9 +237,9 @@ def budget_line(args: argparse.Namespace) -> str:
     return f"Budget {args.budget} evaluations, {args.seeds} seeds; overrides: {' '.join(args.overrides) or 'none'}"
 
 
-def mean_std(values: np.ndarray) -> str:
-    """``mean +- std`` as the paper writes it."""
-    return f"{values.mean():.1f} ± {values.std():.1f}"
+def mean_std(values: np.ndarray, digits: int = 1) -> str:
+    """``mean +- std`` as the paper writes it, ``digits`` after the point."""
+    return f"{values.mean():.{digits}f} ± {values.std():.{digits}f}"
 
 
 def write_table(args: argparse.Namespace, name: str, lines: list[str]) -> None:
