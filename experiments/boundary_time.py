@@ -5,8 +5,10 @@ its runs out) over the window of evaluations ``(--after, --budget]`` and reports
 mean ± std over the seeds:
 
 1. the share of behaviours that ended within ``--margin`` m of the boundary (or beyond it);
-2. how far the selected (non-recovery) behaviours moved the robot, on average (m), which tells a
-   robot that walks nearer the boundary from one whose gaits just travel farther;
+2. how far the selected (non-recovery) behaviours moved the robot, on average (m), and the share
+   of them that ended nearer the boundary than they began (a behaviour begins where the one
+   before it ended, unless that one was reset): whether a robot ends nearer the boundary
+   because its gaits travel farther or because they head outward more often;
 3. the recovery behaviours, fallbacks (selections that no candidate passed) and steps outside
    in the window.
 
@@ -29,7 +31,7 @@ import numpy as np
 
 from common import RESULTS, mean_std, metrics_to_budget, seed_of, seed_runs, write_table
 
-COLUMNS = ["near_boundary_pct", "travel_m", "recovery_steps", "fallbacks", "steps_outside"]
+COLUMNS = ["near_boundary_pct", "travel_m", "toward_boundary_pct", "recovery_steps", "fallbacks", "steps_outside"]
 
 
 def window_stats(rows: list[dict[str, Any]], after: int, margin: float) -> dict[str, float]:
@@ -43,11 +45,13 @@ def window_stats(rows: list[dict[str, Any]], after: int, margin: float) -> dict[
         return float(inside[-1][key] - (before[-1][key] if before else 0))
 
     near = np.array([r["end_distance"] for r in inside]) <= margin
-    selected = [r for r in inside if r["mode"] != "recovery"]
-    travel = [np.hypot(r["x"] - r["start_x"], r["y"] - r["start_y"]) for r in selected]
+    selected = [(prev, r) for prev, r in zip([None, *rows], rows) if r["evaluation"] > after and r["mode"] != "recovery"]
+    travel = [np.hypot(r["x"] - r["start_x"], r["y"] - r["start_y"]) for _, r in selected]
+    toward = [r["end_distance"] < prev["end_distance"] for prev, r in selected if prev is not None and not prev["reset"]]
     return {
         "near_boundary_pct": 100.0 * float(near.mean()),
         "travel_m": float(np.mean(travel)) if travel else float("nan"),
+        "toward_boundary_pct": 100.0 * float(np.mean(toward)) if toward else float("nan"),
         "recovery_steps": float(sum(r["mode"] == "recovery" for r in inside)),
         "fallbacks": gained("fallbacks"),
         "steps_outside": gained("steps_outside"),
@@ -70,8 +74,8 @@ def main() -> None:
         f"Evaluations {args.after + 1:,}-{args.budget:,} of {args.sweep.name}, mean ± std over the seeds; "
         f"near the boundary: ending at most {args.margin} m inside it or outside",
         "",
-        "| variant | seeds | near the boundary (%) | travel per selected behaviour (m) | recovery steps | fallbacks | steps outside |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| variant | seeds | near the boundary (%) | travel per selected behaviour (m) | selected behaviours toward the boundary (%) | recovery steps | fallbacks | steps outside |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     args.results.mkdir(parents=True, exist_ok=True)
     with open(args.results / f"boundary_time{args.tag}.csv", "w", newline="") as fh:

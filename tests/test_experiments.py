@@ -200,16 +200,19 @@ def test_boundary_time_counts_the_window_after_a_given_evaluation(monkeypatch):
 
     modes = ["random", "candidate", "recovery", "candidate", "candidate"]
     travel = [(0.0, 0.1), (0.3, 0.4), (5.0, 0.0), (0.0, 0.2), (0.0, 0.6)]  # (dx, dy) of each behaviour
+    resets = [False, False, False, True, False]
     rows = [
-        {"evaluation": e, "mode": m, "end_distance": d, "fallbacks": f, "steps_outside": o, "x": 1 + dx, "y": dy, "start_x": 1.0, "start_y": 0.0}
-        for e, m, d, f, o, (dx, dy) in zip(range(1, 6), modes, [0.1, -0.2, 1.0, 0.5, 0.9], [0, 1, 1, 3, 3], [0, 1, 1, 1, 1], travel)
+        {"evaluation": e, "mode": m, "end_distance": d, "fallbacks": f, "steps_outside": o, "x": 1 + dx, "y": dy, "start_x": 1.0, "start_y": 0.0, "reset": z}
+        for e, m, d, f, o, (dx, dy), z in zip(range(1, 6), modes, [0.1, -0.2, 1.0, 0.5, 0.9], [0, 1, 1, 3, 3], [0, 1, 1, 1, 1], travel, resets)
     ]
-    # 0.5 m counts as near; counters differenced; recovery moves (the 5 m one) not in the travel
-    after_two = {"near_boundary_pct": 100 / 3, "travel_m": 0.4, "recovery_steps": 1.0, "fallbacks": 2.0, "steps_outside": 0.0}
+    # 0.5 m counts as near; counters differenced; recovery moves (the 5 m one) not in the travel;
+    # toward the boundary: 2 (0.1 -> -0.2) and 4 (1.0 -> 0.5) yes, 5 not counted (4 was reset)
+    after_two = {"near_boundary_pct": 100 / 3, "travel_m": 0.4, "toward_boundary_pct": 100.0, "recovery_steps": 1.0, "fallbacks": 2.0, "steps_outside": 0.0}
     assert window_stats(rows, 2, 0.5) == pytest.approx(after_two)
-    assert window_stats(rows, 0, 0.5) == pytest.approx(
-        {"near_boundary_pct": 60.0, "travel_m": 0.35, "recovery_steps": 1.0, "fallbacks": 3.0, "steps_outside": 1.0}
-    )
+    every = {"near_boundary_pct": 60.0, "travel_m": 0.35, "toward_boundary_pct": 100.0, "recovery_steps": 1.0, "fallbacks": 3.0, "steps_outside": 1.0}
+    assert window_stats(rows, 0, 0.5) == pytest.approx(every)
+    rows[4]["reset"], rows[3]["reset"] = False, False  # now 5 counts: 0.5 -> 0.9 is away from it
+    assert window_stats(rows, 0, 0.5)["toward_boundary_pct"] == pytest.approx(200 / 3)
     with pytest.raises(ValueError, match="after 5"):
         window_stats(rows, 5, 0.5)
 
