@@ -8,7 +8,7 @@ import multiprocessing
 import os
 import sys
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -21,8 +21,11 @@ RESULTS = Path(__file__).resolve().parent / "results"
 CONFIGS = Path(__file__).resolve().parent / "configs"
 
 
-def arguments(description: str, default_budget: int) -> argparse.Namespace:
-    """Common flags: budget, seeds, parallel jobs, batching, where the runs go, overrides for all runs."""
+def arguments(
+    description: str, default_budget: int, extra: Callable[[argparse.ArgumentParser], None] | None = None
+) -> argparse.Namespace:
+    """Common flags: budget, seeds, parallel jobs, batching, where the runs go, overrides for all runs;
+    ``extra`` adds a script's own flags."""
     parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--budget", type=int, default=default_budget, help="real evaluations per run")
     parser.add_argument("--seeds", type=int, default=10, help="replications (seeds 0..N-1)")
@@ -40,6 +43,8 @@ def arguments(description: str, default_budget: int) -> argparse.Namespace:
     )
     parser.add_argument("--results", type=Path, default=RESULTS, help="where tables and figures go")
     parser.add_argument("overrides", nargs="*", help="KEY=VALUE applied to every run (e.g. a smaller model on a CPU)")
+    if extra is not None:
+        extra(parser)
     return parser.parse_args()
 
 

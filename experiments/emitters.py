@@ -6,6 +6,7 @@ prioritisations novelty, high disagreement and low disagreement.
 
     python experiments/emitters.py
     python experiments/emitters.py --budget 300 --seeds 2 --tag _cpu300 model.hidden_sizes=[64,64] model.model_step=10
+    python experiments/emitters.py --priorities novelty ...   # one column of the figure: a third of the runs
 
 Writes ``results/emitters{tag}.csv``, ``.md`` and ``emitters{tag}.png`` (per prioritisation:
 disagreement of the selected behaviours, archive size over evaluations, recovery steps).
@@ -13,6 +14,7 @@ disagreement of the selected behaviours, archive size over evaluations, recovery
 
 from __future__ import annotations
 
+import argparse
 import csv
 
 import matplotlib
@@ -38,20 +40,35 @@ def _moving_mean(values: np.ndarray, valid: np.ndarray, window: int) -> np.ndarr
     return np.where(count > 0, total / np.maximum(count, 1.0), np.nan)
 
 
+def _priorities(names: str) -> list[str]:
+    """The ``--priorities`` list, each name checked against :data:`PRIORITIES`."""
+    chosen = names.split(",")
+    unknown = [n for n in chosen if n not in PRIORITIES]
+    if unknown:
+        raise argparse.ArgumentTypeError(f"no such prioritisation {', '.join(unknown)}; allowed: {', '.join(PRIORITIES)}")
+    return chosen
+
+
 def main() -> None:
-    args = arguments(__doc__.split("\n\n")[0], default_budget=10_000)
+    args = arguments(
+        __doc__.split("\n\n")[0], default_budget=10_000,
+        extra=lambda parser: parser.add_argument(
+            "--priorities", type=_priorities, default=list(PRIORITIES), metavar="NAME[,NAME...]",
+            help=f"only these prioritisations (figure columns); default all: {','.join(PRIORITIES)}",
+        ),
+    )
     variants = {
-        f"{e}-{p}": [f"imagination.emitter={e}", f"selection.disagreement_weight={w[0]}", f"selection.novelty_weight={w[1]}"]
+        f"{e}-{p}": [f"imagination.emitter={e}", f"selection.disagreement_weight={PRIORITIES[p][0]}", f"selection.novelty_weight={PRIORITIES[p][1]}"]
         for e in EMITTERS
-        for p, w in PRIORITIES.items()
+        for p in args.priorities
     }
     runs = run_grid(CONFIGS / "emitters.yaml", variants, args)
-    fig, axes = plt.subplots(3, len(PRIORITIES), figsize=(4 * len(PRIORITIES), 9), squeeze=False)
+    fig, axes = plt.subplots(3, len(args.priorities), figsize=(4 * len(args.priorities), 9), squeeze=False)
     lines = ["| emitter | prioritisation | archive size | recovery steps | mean selected disagreement |", "| --- | --- | --- | --- | --- |"]
     with open(args.results / f"emitters{args.tag}.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(["emitter", "priority", "seed", "num_filled", "recovery_steps", "mean_disagreement"])
-        for j, priority in enumerate(PRIORITIES):
+        for j, priority in enumerate(args.priorities):
             for i, emitter in enumerate(EMITTERS):
                 dirs = runs[f"{emitter}-{priority}"]
                 ev, dis = curve(dirs, "disagreement", args.budget)

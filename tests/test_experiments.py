@@ -242,6 +242,30 @@ def test_an_analysis_reads_the_seeds_in_order_and_exits_on_a_run_short_of_the_bu
         metrics_to_budget(tmp_path / "seed0", 4)
 
 
+def test_emitters_tables_one_prioritisation_from_finished_runs_and_names_the_allowed_ones(tmp_path):
+    """``--priorities`` picks the figure's columns; finished runs are read, not run again."""
+    emitters = ["iso_line_dd", "cma_max_disagreement", "cma_min_disagreement", "cma_random_direction"]
+    for i, emitter in enumerate(emitters):
+        run = tmp_path / "runs" / "emitters_t" / f"{emitter}-low_disagreement" / "seed0"
+        run.mkdir(parents=True)
+        (run / "archive.npz").write_bytes(b"")
+        rows = "".join(f"{e},{0.0 if e == 1 else 1.0 + i},{e + i},{i}\n" for e in range(1, 7))
+        (run / "metrics.csv").write_text("evaluation,disagreement,num_filled,recovery_steps\n" + rows)
+    cmd = [sys.executable, "emitters.py", "--budget", "6", "--seeds", "1", "--runs", str(tmp_path / "runs"),
+           "--results", str(tmp_path / "results"), "--tag", "_t"]
+    proc = subprocess.run([*cmd, "--priorities", "low_disagreement"], cwd=EXPERIMENTS, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "finished" not in proc.stdout
+    rows = list(csv.DictReader((tmp_path / "results" / "emitters_t.csv").open()))
+    assert [(r["emitter"], r["priority"]) for r in rows] == [(e, "low_disagreement") for e in emitters]
+    assert [float(r["num_filled"]) for r in rows] == [6.0, 7.0, 8.0, 9.0]
+    assert [float(r["mean_disagreement"]) for r in rows] == [1.0, 2.0, 3.0, 4.0]  # the first step's 0 is no selection
+    assert (tmp_path / "results" / "emitters_t.png").stat().st_size > 10_000
+    wrong = subprocess.run([*cmd, "--priorities", "novelty,safety"], cwd=EXPERIMENTS, capture_output=True, text=True, timeout=300)
+    assert wrong.returncode == 2 and "Traceback" not in wrong.stderr
+    assert "no such prioritisation safety; allowed: novelty, high_disagreement, low_disagreement" in wrong.stderr
+
+
 @pytest.mark.slow
 def test_imagined_disagreement_runs_every_emitter_from_a_finished_runs_checkpoint(per_seed_sweep, tmp_path):
     run = per_seed_sweep / "runs" / "table1_t" / "rf_qd" / "seed0"
