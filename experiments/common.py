@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures as futures
+import contextlib
 import multiprocessing
 import os
+import signal
 import sys
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -100,6 +102,30 @@ def _batch_seeds(variant_dir: Path, seeds: list[int], batched: bool, done: set[i
     return [s for s in seeds if s not in done and not has_checkpoint(seed_dir(variant_dir, s))]
 
 
+@contextlib.contextmanager
+def _worker_pool(jobs: int) -> Iterator[futures.ProcessPoolExecutor]:
+    """``jobs`` spawned processes that stop with this one: a SIGTERM or Ctrl-C to the script ends
+    its runs too (each keeps its last checkpoint), instead of leaving them writing run directories.
+    """
+
+    def terminated(signum: int, frame: Any) -> None:
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, terminated)
+    pool = futures.ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+    try:
+        yield pool
+    except (KeyboardInterrupt, SystemExit):
+        pool.shutdown(wait=False, cancel_futures=True)
+        for worker in multiprocessing.active_children():
+            worker.terminate()
+        raise
+    else:
+        pool.shutdown(wait=True)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namespace) -> dict[str, list[Path]]:
     """Run every variant x seed; returns the run directories per variant (seed order), with
     ``--results`` made ready for the tables.
@@ -137,9 +163,8 @@ def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namesp
     from rfqd_jax.checkpoint import CheckpointError
     from rfqd_jax.config import ConfigError
 
-    ctx = multiprocessing.get_context("spawn")
     failed: list[str] = []
-    with futures.ProcessPoolExecutor(max_workers=args.jobs, mp_context=ctx) as pool:
+    with _worker_pool(args.jobs) as pool:
         submitted = {key: pool.submit(*job) for key, job in jobs.items()}
         for (name, job_seeds), fut in submitted.items():
             which = f"{name} seed{'s' if len(job_seeds) > 1 else ''} {', '.join(map(str, job_seeds))}"

@@ -2,8 +2,10 @@
 
 import csv
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -137,6 +139,57 @@ def test_run_only_runs_those_variants_and_no_table_and_names_the_allowed_ones(tm
     wrong = _table1(tmp_path, "--run-only", "rf_qd,rfqd", timeout=120)
     assert wrong.returncode != 0 and "Traceback" not in wrong.stderr
     assert "--run-only rfqd: no such variant; allowed: vanilla_qd, da_qd, rf_qd" in wrong.stderr
+
+
+def _workers(pid: int) -> list[int]:
+    """The spawned pool workers among process ``pid``'s children (Linux /proc)."""
+    children = Path(f"/proc/{pid}/task/{pid}/children")
+    pids = [int(c) for c in children.read_text().split()] if children.exists() else []
+    return [c for c in pids if b"--multiprocessing-fork" in _cmdline(c)]
+
+
+def _cmdline(pid: int) -> bytes:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return b""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads child processes from Linux /proc")
+def test_a_sigterm_to_the_script_stops_its_runs_too(tmp_path):
+    """Killing an experiment script (not its process group) ends the runs its pool spawned."""
+    cmd = [sys.executable, "table1.py", "--budget", "100000", "--seeds", "2", "--jobs", "2", "--run-only", "rf_qd",
+           "--runs", str(tmp_path / "runs"), *TINY]
+    err = tmp_path / "stderr.txt"  # a file, not a pipe: workers left running would hold a pipe open
+    with err.open("w") as stderr:
+        script = subprocess.Popen(cmd, cwd=EXPERIMENTS, stdout=subprocess.DEVNULL, stderr=stderr)
+    workers: list[int] = []
+    try:
+        for _ in range(600):
+            workers = _workers(script.pid)
+            if len(workers) == 2 or script.poll() is not None:
+                break
+            time.sleep(0.1)
+        assert len(workers) == 2, "the pool's two workers never started"
+        script.send_signal(signal.SIGTERM)
+        script.wait(timeout=60)
+        assert script.returncode == 128 + signal.SIGTERM and "Traceback" not in err.read_text(), err.read_text()[-2000:]
+        for _ in range(100):
+            if not any(map(_alive, workers)):
+                break
+            time.sleep(0.1)
+        assert not any(map(_alive, workers)), "a run went on after its script was stopped"
+    finally:
+        script.kill()
+        for pid in filter(_alive, workers):
+            os.kill(pid, signal.SIGKILL)
 
 
 @pytest.mark.slow
