@@ -2,6 +2,7 @@
 
 import csv
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -139,6 +140,60 @@ def test_run_only_runs_those_variants_and_no_table_and_names_the_allowed_ones(tm
     wrong = _table1(tmp_path, "--run-only", "rf_qd,rfqd", timeout=120)
     assert wrong.returncode != 0 and "Traceback" not in wrong.stderr
     assert "--run-only rfqd: no such variant; allowed: vanilla_qd, da_qd, rf_qd" in wrong.stderr
+
+
+def _lay_out(per_seed_sweep: Path, runs: Path, variants: dict[str, str]) -> dict[str, list[str]]:
+    """Table 1's finished seed-0 runs copied as ``variants`` (name: Table 1 variant) under ``runs``,
+    so that a script reads real run files instead of running; returns each copy's rows up to evaluation 10."""
+    rows = {}
+    for name, source in variants.items():
+        run = per_seed_sweep / "runs" / "table1_t" / source / "seed0"
+        shutil.copytree(run, runs / name / "seed0", ignore=shutil.ignore_patterns("tensorboard", "checkpoints", "*.png"))
+        rows[name] = [r for r in csv.DictReader((run / "metrics.csv").open()) if int(r["evaluation"]) <= 10]
+    return rows
+
+
+def _script(name: str, tmp_path: Path) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, name, "--budget", "10", "--seeds", "1", "--runs", str(tmp_path / "runs"),
+           "--results", str(tmp_path / "results"), "--tag", "_t"]
+    return subprocess.run(cmd, cwd=EXPERIMENTS, capture_output=True, text=True, timeout=300, env=dict(os.environ))
+
+
+@pytest.mark.slow
+def test_rooms_tables_and_figures_read_every_algorithm_and_room(per_seed_sweep, tmp_path):
+    """rooms.py: one row per (algorithm, columns) run at the budget, the QD-score figure and the examples figure."""
+    variants = {f"{alg}-{n}": "rf_qd" if alg == "rf_qd" else "da_qd" for alg in ("rf_qd", "da_qd", "naive_da_qd") for n in (0, 5, 10, 15)}
+    rows = _lay_out(per_seed_sweep, tmp_path / "runs" / "rooms_t", variants)
+    proc = _script("rooms.py", tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "finished" not in proc.stdout  # read, not run again
+    table = list(csv.DictReader((tmp_path / "results" / "rooms_t.csv").open()))
+    assert [(f"{r['algorithm']}-{r['columns']}", float(r["qd_score"]), float(r["resets"])) for r in table] == [
+        (name, float(rows[name][-1]["qd_score"]), float(rows[name][-1]["resets"])) for name in variants
+    ]
+    assert len((tmp_path / "results" / "rooms_t.md").read_text().splitlines()) == 2 + 12
+    for figure in ("rooms_qd_scores_t.png", "rooms_examples_t.png"):
+        assert (tmp_path / "results" / figure).stat().st_size > 10_000
+
+
+@pytest.mark.slow
+def test_policy_comparison_table_and_figure_read_every_constraint_and_prioritisation(per_seed_sweep, tmp_path, monkeypatch):
+    """policy_comparison.py: one row per (constraint, prioritisation) run at the budget, and the figure."""
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    from policy_comparison import CONSTRAINTS, PRIORITIES
+
+    variants = {f"{c}-{p}": "rf_qd" for c in CONSTRAINTS for p in PRIORITIES}
+    rows = _lay_out(per_seed_sweep, tmp_path / "runs" / "policy_comparison_t", variants)
+    proc = _script("policy_comparison.py", tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "finished" not in proc.stdout
+    table = list(csv.DictReader((tmp_path / "results" / "policy_comparison_t.csv").open()))
+    keys = ("coverage", "recovery_steps", "steps_outside")
+    assert [(f"{r['constraint']}-{r['priority']}", *(float(r[k]) for k in keys)) for r in table] == [
+        (name, *(float(rows[name][-1][k]) for k in keys)) for name in variants
+    ]
+    assert len((tmp_path / "results" / "policy_comparison_t.md").read_text().splitlines()) == 2 + 25
+    assert (tmp_path / "results" / "policy_comparison_t.png").stat().st_size > 10_000
 
 
 def _workers(pid: int) -> list[int]:
