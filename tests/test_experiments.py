@@ -142,7 +142,7 @@ def test_run_only_runs_those_variants_and_no_table_and_names_the_allowed_ones(tm
     assert "--run-only rfqd: no such variant; allowed: vanilla_qd, da_qd, rf_qd" in wrong.stderr
 
 
-def _lay_out(per_seed_sweep: Path, runs: Path, variants: dict[str, str]) -> dict[str, list[str]]:
+def _lay_out(per_seed_sweep: Path, runs: Path, variants: dict[str, str]) -> dict[str, list[dict[str, str]]]:
     """Table 1's finished seed-0 runs copied as ``variants`` (name: Table 1 variant) under ``runs``,
     so that a script reads real run files instead of running; returns each copy's rows up to evaluation 10."""
     rows = {}
@@ -204,6 +204,7 @@ def _workers(pid: int) -> list[int]:
 
 
 def _cmdline(pid: int) -> bytes:
+    """The command line of process ``pid`` (empty once it is gone)."""
     try:
         return Path(f"/proc/{pid}/cmdline").read_bytes()
     except OSError:
@@ -211,6 +212,7 @@ def _cmdline(pid: int) -> bytes:
 
 
 def _alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (exists and is not a zombie)."""
     try:
         return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z"
     except OSError:
