@@ -105,7 +105,9 @@ def _batch_seeds(variant_dir: Path, seeds: list[int], batched: bool, done: set[i
 @contextlib.contextmanager
 def _worker_pool(jobs: int) -> Iterator[futures.ProcessPoolExecutor]:
     """``jobs`` spawned processes that stop with this one: a SIGTERM or Ctrl-C to the script ends
-    its runs too (each keeps its last checkpoint), instead of leaving them writing run directories.
+    its runs too instead of leaving them writing run directories. A run under way takes the
+    signal as ``train`` does (checkpoint after the evaluation in hand, then stop), and the script
+    exits once they have.
     """
 
     def terminated(signum: int, frame: Any) -> None:
