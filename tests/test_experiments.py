@@ -21,10 +21,14 @@ TINY = [
 ]
 
 
-def _table1(tmp: Path, *extra: str, timeout: float = 900) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "table1.py", "--budget", "10", "--seeds", "2", "--jobs", "2", "--runs", str(tmp / "runs"),
-           "--results", str(tmp / "results"), "--tag", "_t", *extra, *TINY]
+def _sweep(script: str, tmp: Path, *args: str, timeout: float = 900) -> subprocess.CompletedProcess:
+    """An experiment script with its runs in ``tmp/runs``, its tables in ``tmp/results`` (tag ``_t``)."""
+    cmd = [sys.executable, script, "--runs", str(tmp / "runs"), "--results", str(tmp / "results"), "--tag", "_t", *args]
     return subprocess.run(cmd, cwd=EXPERIMENTS, capture_output=True, text=True, timeout=timeout, env=dict(os.environ))
+
+
+def _table1(tmp: Path, *extra: str, timeout: float = 900) -> subprocess.CompletedProcess:
+    return _sweep("table1.py", tmp, "--budget", "10", "--seeds", "2", "--jobs", "2", *extra, *TINY, timeout=timeout)
 
 
 @pytest.fixture(scope="module")
@@ -153,18 +157,12 @@ def _lay_out(per_seed_sweep: Path, runs: Path, variants: dict[str, str]) -> dict
     return rows
 
 
-def _script(name: str, tmp_path: Path) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, name, "--budget", "10", "--seeds", "1", "--runs", str(tmp_path / "runs"),
-           "--results", str(tmp_path / "results"), "--tag", "_t"]
-    return subprocess.run(cmd, cwd=EXPERIMENTS, capture_output=True, text=True, timeout=300, env=dict(os.environ))
-
-
 @pytest.mark.slow
 def test_rooms_tables_and_figures_read_every_algorithm_and_room(per_seed_sweep, tmp_path):
     """rooms.py: one row per (algorithm, columns) run at the budget, the QD-score figure and the examples figure."""
     variants = {f"{alg}-{n}": "rf_qd" if alg == "rf_qd" else "da_qd" for alg in ("rf_qd", "da_qd", "naive_da_qd") for n in (0, 5, 10, 15)}
     rows = _lay_out(per_seed_sweep, tmp_path / "runs" / "rooms_t", variants)
-    proc = _script("rooms.py", tmp_path)
+    proc = _sweep("rooms.py", tmp_path, "--budget", "10", "--seeds", "1", timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "finished" not in proc.stdout  # read, not run again
     table = list(csv.DictReader((tmp_path / "results" / "rooms_t.csv").open()))
@@ -184,7 +182,7 @@ def test_policy_comparison_table_and_figure_read_every_constraint_and_prioritisa
 
     variants = {f"{c}-{p}": "rf_qd" for c in CONSTRAINTS for p in PRIORITIES}
     rows = _lay_out(per_seed_sweep, tmp_path / "runs" / "policy_comparison_t", variants)
-    proc = _script("policy_comparison.py", tmp_path)
+    proc = _sweep("policy_comparison.py", tmp_path, "--budget", "10", "--seeds", "1", timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "finished" not in proc.stdout
     table = list(csv.DictReader((tmp_path / "results" / "policy_comparison_t.csv").open()))
@@ -254,9 +252,7 @@ def test_fallback_script_reuses_table1s_rf_qd_runs_and_runs_the_recovery_fallbac
     runs = per_seed_sweep / "runs" / "table1_t"
     logs = sorted((runs / "rf_qd").rglob("metrics.csv"))
     stamps = [p.stat().st_mtime_ns for p in logs]
-    cmd = [sys.executable, "fallback.py", "--budget", "10", "--seeds", "2", "--jobs", "2", "--runs", str(per_seed_sweep / "runs"),
-           "--results", str(per_seed_sweep / "results"), "--tag", "_t", *TINY]
-    proc = subprocess.run(cmd, cwd=EXPERIMENTS, capture_output=True, text=True, timeout=600, env=dict(os.environ))
+    proc = _sweep("fallback.py", per_seed_sweep, "--budget", "10", "--seeds", "2", "--jobs", "2", *TINY, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert [p.stat().st_mtime_ns for p in logs] == stamps  # Table 1's RF-QD is the "safest" variant, not run again
     assert "finished rf_qd_fallback_recovery seed 1" in proc.stdout and "finished rf_qd seed" not in proc.stdout
@@ -361,9 +357,8 @@ def test_emitters_tables_one_prioritisation_from_finished_runs_and_names_the_all
         (run / "archive.npz").write_bytes(b"")
         rows = "".join(f"{e},{0.0 if e == 1 else 1.0 + i},{e + i},{i}\n" for e in range(1, 7))
         (run / "metrics.csv").write_text("evaluation,disagreement,num_filled,recovery_steps\n" + rows)
-    cmd = [sys.executable, "emitters.py", "--budget", "6", "--seeds", "1", "--runs", str(tmp_path / "runs"),
-           "--results", str(tmp_path / "results"), "--tag", "_t"]
-    proc = subprocess.run([*cmd, "--priorities", "low_disagreement"], cwd=EXPERIMENTS, capture_output=True, text=True, timeout=300)
+    args = ("--budget", "6", "--seeds", "1")
+    proc = _sweep("emitters.py", tmp_path, *args, "--priorities", "low_disagreement", timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "finished" not in proc.stdout
     rows = list(csv.DictReader((tmp_path / "results" / "emitters_t.csv").open()))
@@ -371,7 +366,7 @@ def test_emitters_tables_one_prioritisation_from_finished_runs_and_names_the_all
     assert [float(r["num_filled"]) for r in rows] == [6.0, 7.0, 8.0, 9.0]
     assert [float(r["mean_disagreement"]) for r in rows] == [1.0, 2.0, 3.0, 4.0]  # the first step's 0 is no selection
     assert (tmp_path / "results" / "emitters_t.png").stat().st_size > 10_000
-    wrong = subprocess.run([*cmd, "--priorities", "novelty,safety"], cwd=EXPERIMENTS, capture_output=True, text=True, timeout=300)
+    wrong = _sweep("emitters.py", tmp_path, *args, "--priorities", "novelty,safety", timeout=300)
     assert wrong.returncode == 2 and "Traceback" not in wrong.stderr
     assert "no such prioritisation safety; allowed: novelty, high_disagreement, low_disagreement" in wrong.stderr
 
