@@ -64,7 +64,10 @@ def main() -> None:
     }
     runs = run_grid(CONFIGS / "emitters.yaml", variants, args)
     fig, axes = plt.subplots(3, len(args.priorities), figsize=(4 * len(args.priorities), 9), squeeze=False)
-    lines = ["| emitter | prioritisation | archive size | recovery steps | mean selected disagreement |", "| --- | --- | --- | --- | --- |"]
+    lines = [
+        "| emitter | prioritisation | archive size | recovery steps | recovery steps per 100 cells | mean selected disagreement |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
     with open(args.results / f"emitters{args.tag}.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(["emitter", "priority", "seed", "num_filled", "recovery_steps", "mean_disagreement"])
@@ -76,9 +79,11 @@ def main() -> None:
                 # only steps that executed an imagined candidate carry a (positive) predicted disagreement
                 mean_dis = np.array([row[row > 0].mean() if np.any(row > 0) else 0.0 for row in dis])
                 rec = final(dirs, "recovery_steps", args.budget)
+                # safety per cell gained: an emitter whose archive stops growing is not safer for it
+                per_cell = 100.0 * rec / np.maximum(size[:, -1], 1.0)
                 for s in range(len(dirs)):
                     writer.writerow([emitter, priority, s, size[s, -1], rec[s], mean_dis[s]])
-                lines.append(f"| {emitter} | {priority} | {mean_std(size[:, -1])} | {mean_std(rec)} | {mean_std(mean_dis)} |")
+                lines.append(f"| {emitter} | {priority} | {mean_std(size[:, -1])} | {mean_std(rec)} | {mean_std(per_cell)} | {mean_std(mean_dis)} |")
                 colour = f"C{i}"
                 window = max(1, len(ev) // 50)
                 smooth = np.array([_moving_mean(r, r > 0, window) for r in dis])

@@ -365,6 +365,9 @@ def test_emitters_tables_one_prioritisation_from_finished_runs_and_names_the_all
     assert [(r["emitter"], r["priority"]) for r in rows] == [(e, "low_disagreement") for e in emitters]
     assert [float(r["num_filled"]) for r in rows] == [6.0, 7.0, 8.0, 9.0]
     assert [float(r["mean_disagreement"]) for r in rows] == [1.0, 2.0, 3.0, 4.0]  # the first step's 0 is no selection
+    table = (tmp_path / "results" / "emitters_t.md").read_text().splitlines()
+    per_cell = [line.split(" | ")[4] for line in table[2:]]  # recovery steps i over 6 + i cells, per 100 cells
+    assert per_cell == ["0.0 ± 0.0", "14.3 ± 0.0", "25.0 ± 0.0", "33.3 ± 0.0"]
     assert (tmp_path / "results" / "emitters_t.png").stat().st_size > 10_000
     wrong = _sweep("emitters.py", tmp_path, *args, "--priorities", "novelty,safety", timeout=300)
     assert wrong.returncode == 2 and "Traceback" not in wrong.stderr
