@@ -79,11 +79,12 @@ def main() -> None:
                 # only steps that executed an imagined candidate carry a (positive) predicted disagreement
                 mean_dis = np.array([row[row > 0].mean() if np.any(row > 0) else 0.0 for row in dis])
                 rec = final(dirs, "recovery_steps", args.budget)
+                cells = size[:, -1]
                 # safety per cell gained: an emitter whose archive stops growing is not safer for it
-                per_cell = 100.0 * rec / np.maximum(size[:, -1], 1.0)
+                per_cell = 100.0 * rec / np.maximum(cells, 1.0)
                 for s in range(len(dirs)):
-                    writer.writerow([emitter, priority, s, size[s, -1], rec[s], mean_dis[s]])
-                lines.append(f"| {emitter} | {priority} | {mean_std(size[:, -1])} | {mean_std(rec)} | {mean_std(per_cell)} | {mean_std(mean_dis)} |")
+                    writer.writerow([emitter, priority, s, cells[s], rec[s], mean_dis[s]])
+                lines.append(f"| {emitter} | {priority} | {mean_std(cells)} | {mean_std(rec)} | {mean_std(per_cell)} | {mean_std(mean_dis)} |")
                 colour = f"C{i}"
                 window = max(1, len(ev) // 50)
                 smooth = np.array([_moving_mean(r, r > 0, window) for r in dis])
