@@ -50,6 +50,23 @@ def arguments(
     return parser.parse_args()
 
 
+def add_priorities(parser: argparse.ArgumentParser, priorities: Sequence[str]) -> None:
+    """``--priorities NAME[,NAME...]``: only these prioritisations of a script's sweep (default all),
+    each name checked against ``priorities``."""
+
+    def chosen(names: str) -> list[str]:
+        picked = names.split(",")
+        unknown = [n for n in picked if n not in priorities]
+        if unknown:
+            raise argparse.ArgumentTypeError(f"no such prioritisation {', '.join(unknown)}; allowed: {', '.join(priorities)}")
+        return picked
+
+    parser.add_argument(
+        "--priorities", type=chosen, default=list(priorities), metavar="NAME[,NAME...]",
+        help=f"only these prioritisations (a part of the runs and of the figure); default all: {','.join(priorities)}",
+    )
+
+
 def logged(run_dir: Path) -> int:
     """The last evaluation in the run's log (0 for none)."""
     from rfqd_jax.run_log import read_metrics

@@ -14,7 +14,6 @@ disagreement of the selected behaviours, archive size over evaluations, recovery
 
 from __future__ import annotations
 
-import argparse
 import csv
 
 import matplotlib
@@ -23,7 +22,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from common import CONFIGS, arguments, curve, final, mean_std, median_band, run_grid, write_table  # noqa: E402
+from common import CONFIGS, add_priorities, arguments, curve, final, mean_std, median_band, run_grid, write_table  # noqa: E402
 
 EMITTERS = ("iso_line_dd", "cma_max_disagreement", "cma_min_disagreement", "cma_random_direction")
 PRIORITIES = {"novelty": (0.0, 1.0), "high_disagreement": (1.0, 0.0), "low_disagreement": (-1.0, 0.0)}  # (disagreement, novelty)
@@ -40,23 +39,8 @@ def _moving_mean(values: np.ndarray, valid: np.ndarray, window: int) -> np.ndarr
     return np.where(count > 0, total / np.maximum(count, 1.0), np.nan)
 
 
-def _priorities(names: str) -> list[str]:
-    """The ``--priorities`` list, each name checked against :data:`PRIORITIES`."""
-    chosen = names.split(",")
-    unknown = [n for n in chosen if n not in PRIORITIES]
-    if unknown:
-        raise argparse.ArgumentTypeError(f"no such prioritisation {', '.join(unknown)}; allowed: {', '.join(PRIORITIES)}")
-    return chosen
-
-
 def main() -> None:
-    args = arguments(
-        __doc__.split("\n\n")[0], default_budget=10_000,
-        extra=lambda parser: parser.add_argument(
-            "--priorities", type=_priorities, default=list(PRIORITIES), metavar="NAME[,NAME...]",
-            help=f"only these prioritisations (figure columns); default all: {','.join(PRIORITIES)}",
-        ),
-    )
+    args = arguments(__doc__.split("\n\n")[0], default_budget=10_000, extra=lambda parser: add_priorities(parser, PRIORITIES))
     variants = {
         f"{e}-{p}": [f"imagination.emitter={e}", f"selection.disagreement_weight={PRIORITIES[p][0]}", f"selection.novelty_weight={PRIORITIES[p][1]}"]
         for e in EMITTERS

@@ -2,6 +2,7 @@
 
     python experiments/policy_comparison.py                 # 25 variants x 10 seeds x 10,000 evaluations
     python experiments/policy_comparison.py --budget 300 --seeds 2 --tag _cpu300 model.hidden_sizes=[64,64] model.model_step=10
+    python experiments/policy_comparison.py --priorities novelty ...   # the paper's main comparison: 5 of the 25 variants
 
 Writes ``results/policy_comparison{tag}.csv``, ``.md`` and ``.png``.
 """
@@ -15,7 +16,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from common import CONFIGS, arguments, final, mean_std, run_grid, write_table  # noqa: E402
+from common import CONFIGS, add_priorities, arguments, final, mean_std, run_grid, write_table  # noqa: E402
 
 CONSTRAINTS = ("minimal", "contextual", "gradient_minimal", "gradient_contextual", "soft")
 PRIORITIES = {  # (safety, disagreement, novelty) weights
@@ -28,7 +29,7 @@ PRIORITIES = {  # (safety, disagreement, novelty) weights
 
 
 def main() -> None:
-    args = arguments(__doc__.split("\n\n")[0], default_budget=10_000)
+    args = arguments(__doc__.split("\n\n")[0], default_budget=10_000, extra=lambda parser: add_priorities(parser, PRIORITIES))
     variants = {
         f"{c}-{p}": [
             f"selection.constraint={c}", f"selection.safety_weight={w[0]}",
@@ -36,11 +37,12 @@ def main() -> None:
         ]
         for c in CONSTRAINTS
         for p, w in PRIORITIES.items()
+        if p in args.priorities
     }
     runs = run_grid(CONFIGS / "policy_comparison.yaml", variants, args)
     lines = ["| constraint | prioritisation | final coverage (%) | recovery steps | steps outside |", "| --- | --- | --- | --- | --- |"]
     fig, ax = plt.subplots(figsize=(7, 5))
-    markers = dict(zip(PRIORITIES, "os^vD"))
+    markers = {p: m for p, m in zip(PRIORITIES, "os^vD") if p in args.priorities}
     with open(args.results / f"policy_comparison{args.tag}.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(["constraint", "priority", "seed", "coverage", "recovery_steps", "steps_outside"])

@@ -176,7 +176,8 @@ def test_rooms_tables_and_figures_read_every_algorithm_and_room(per_seed_sweep, 
 
 @pytest.mark.slow
 def test_policy_comparison_table_and_figure_read_every_constraint_and_prioritisation(per_seed_sweep, tmp_path, monkeypatch):
-    """policy_comparison.py: one row per (constraint, prioritisation) run at the budget, and the figure."""
+    """policy_comparison.py: one row per (constraint, prioritisation) run at the budget, and the figure;
+    ``--priorities`` reads only those prioritisations' runs."""
     monkeypatch.syspath_prepend(str(EXPERIMENTS))
     from policy_comparison import CONSTRAINTS, PRIORITIES
 
@@ -192,6 +193,13 @@ def test_policy_comparison_table_and_figure_read_every_constraint_and_prioritisa
     ]
     assert len((tmp_path / "results" / "policy_comparison_t.md").read_text().splitlines()) == 2 + 25
     assert (tmp_path / "results" / "policy_comparison_t.png").stat().st_size > 10_000
+    novelty = _sweep("policy_comparison.py", tmp_path, "--budget", "10", "--seeds", "1", "--priorities", "novelty", timeout=300)
+    assert novelty.returncode == 0, novelty.stderr[-2000:]
+    table = list(csv.DictReader((tmp_path / "results" / "policy_comparison_t.csv").open()))
+    assert [(r["constraint"], r["priority"]) for r in table] == [(c, "novelty") for c in CONSTRAINTS]
+    wrong = _sweep("policy_comparison.py", tmp_path, "--priorities", "novelty,curiosity", timeout=300)
+    assert wrong.returncode == 2 and "Traceback" not in wrong.stderr
+    assert f"no such prioritisation curiosity; allowed: {', '.join(PRIORITIES)}" in wrong.stderr
 
 
 def _workers(pid: int) -> list[int]:
