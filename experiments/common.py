@@ -6,6 +6,7 @@ import argparse
 import concurrent.futures as futures
 import contextlib
 import multiprocessing
+import multiprocessing.synchronize
 import os
 import signal
 import sys
@@ -119,22 +120,40 @@ def _batch_seeds(variant_dir: Path, seeds: list[int], batched: bool, done: set[i
     return [s for s in seeds if s not in done and not has_checkpoint(seed_dir(variant_dir, s))]
 
 
+_STOPPED: multiprocessing.synchronize.Event | None = None  # in a pool worker: set once the script is stopping
+
+
+def _note_stop_event(stopped: multiprocessing.synchronize.Event) -> None:
+    """Pool worker initializer: keep the pool's stop event for :func:`_unless_stopped`."""
+    global _STOPPED
+    _STOPPED = stopped
+
+
+def _unless_stopped(job: Callable[..., str], *args: Any) -> str | None:
+    """``job(*args)`` in a pool worker, or nothing once the script is stopping: a job the pool had
+    already queued for a worker (cancelling reaches only the ones it had not) starts no run."""
+    return None if _STOPPED is not None and _STOPPED.is_set() else job(*args)
+
+
 @contextlib.contextmanager
 def _worker_pool(jobs: int) -> Iterator[futures.ProcessPoolExecutor]:
     """``jobs`` spawned processes that stop with this one: a SIGTERM or Ctrl-C to the script ends
     its runs too instead of leaving them writing run directories. A run under way takes the
-    signal as ``train`` does (checkpoint after the evaluation in hand, then stop), and the script
-    exits once they have.
+    signal as ``train`` does (checkpoint after the evaluation in hand, then stop), no queued run
+    starts, and the script exits once they have. Submit jobs as ``pool.submit(_unless_stopped, job, *args)``.
     """
 
     def terminated(signum: int, frame: Any) -> None:
         raise SystemExit(128 + signum)
 
     previous = signal.signal(signal.SIGTERM, terminated)
-    pool = futures.ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+    context = multiprocessing.get_context("spawn")
+    stopped = context.Event()
+    pool = futures.ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_note_stop_event, initargs=(stopped,))
     try:
         yield pool
     except (KeyboardInterrupt, SystemExit):
+        stopped.set()
         pool.shutdown(wait=False, cancel_futures=True)
         for worker in multiprocessing.active_children():
             worker.terminate()
@@ -184,7 +203,7 @@ def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namesp
 
     failed: list[str] = []
     with _worker_pool(args.jobs) as pool:
-        submitted = {key: pool.submit(*job) for key, job in jobs.items()}
+        submitted = {key: pool.submit(_unless_stopped, *job) for key, job in jobs.items()}
         for (name, job_seeds), fut in submitted.items():
             which = f"{name} seed{'s' if len(job_seeds) > 1 else ''} {', '.join(map(str, job_seeds))}"
             try:

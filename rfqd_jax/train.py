@@ -122,12 +122,21 @@ def resolve_config(args: argparse.Namespace) -> Config:
 
 
 class _StopRequest:
-    """Turns SIGINT/SIGTERM into a flag the loop checks between evaluations."""
+    """Inside its ``with`` block, SIGINT/SIGTERM set a flag the loop checks between evaluations.
 
-    def __init__(self) -> None:
+    The handlers from before are put back on leaving it: a caller's Ctrl-C works again once the
+    run has returned, and a pool worker that runs one job after another is not left with a handler
+    that swallows the signal meant to stop it.
+    """
+
+    def __enter__(self) -> "_StopRequest":
         self.requested = False
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, self._handle)
+        self._previous = {sig: signal.signal(sig, self._handle) for sig in (signal.SIGINT, signal.SIGTERM)}
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
 
     def _handle(self, signum: int, frame: object) -> None:
         self.requested = True
@@ -157,32 +166,32 @@ def run(config: Config, progress: bool = True, resume: bool = False, allow_confi
         checkpoints.save(runner)  # evaluation 0: a run killed before its first checkpoint can still be resumed
     write_config(config, run_dir)
     log: MetricsLog | None = None  # opened at the first row: its columns are the row's
-    stop = _StopRequest()
-    bar = tqdm(total=config.loop.budget, initial=runner.counters.evaluations, unit="eval", disable=not progress, dynamic_ncols=True)
-    try:
-        while not runner.done and not stop.requested:
-            row = runner.step()
-            if log is None:
-                log = MetricsLog(run_dir, list(row))
-            log.append(row)
-            rows.append(row)
-            bar.update(1)
-            if row["evaluation"] % config.loop.checkpoint_every == 0:
-                checkpoints.save(runner)
-            if row["evaluation"] % config.loop.log_every == 0 or runner.done:
-                bar.set_postfix(
-                    cov=f"{100 * row['coverage']:.1f}%", qd=f"{row['qd_score']:.0f}",
-                    out=row["steps_outside"], resets=row["resets"], rec=row["recovery_steps"],
-                )
-    finally:
-        bar.close()
-        if log is not None:
-            log.close()
-    if runner.counters.evaluations not in checkpoints.steps():
-        checkpoints.save(runner)
-    if stop.requested:
-        print(f"stopped at evaluation {runner.counters.evaluations}; continue with --resume {run_dir}")
-    _write_results(config, run_dir, runner.arrays.real, runner.arena, rows)
+    with _StopRequest() as stop:
+        bar = tqdm(total=config.loop.budget, initial=runner.counters.evaluations, unit="eval", disable=not progress, dynamic_ncols=True)
+        try:
+            while not runner.done and not stop.requested:
+                row = runner.step()
+                if log is None:
+                    log = MetricsLog(run_dir, list(row))
+                log.append(row)
+                rows.append(row)
+                bar.update(1)
+                if row["evaluation"] % config.loop.checkpoint_every == 0:
+                    checkpoints.save(runner)
+                if row["evaluation"] % config.loop.log_every == 0 or runner.done:
+                    bar.set_postfix(
+                        cov=f"{100 * row['coverage']:.1f}%", qd=f"{row['qd_score']:.0f}",
+                        out=row["steps_outside"], resets=row["resets"], rec=row["recovery_steps"],
+                    )
+        finally:
+            bar.close()
+            if log is not None:
+                log.close()
+        if runner.counters.evaluations not in checkpoints.steps():
+            checkpoints.save(runner)
+        if stop.requested:
+            print(f"stopped at evaluation {runner.counters.evaluations}; continue with --resume {run_dir}")
+        _write_results(config, run_dir, runner.arrays.real, runner.arena, rows)
     return run_dir
 
 
@@ -253,36 +262,36 @@ def run_batched(
         d.mkdir(exist_ok=True)
         write_config(seed_config(config, run_dir, s), d)
     logs: list[MetricsLog] = []
-    stop = _StopRequest()
-    bar = tqdm(total=config.loop.budget, initial=runner.evaluation, unit="eval", disable=not progress, dynamic_ncols=True)
-    try:
-        while not runner.done and not stop.requested:
-            step = [{k: v for k, v in row.items() if k != "seed"} for row in runner.step()]
-            logs = logs or [MetricsLog(d, list(step[0])) for d in dirs]
-            for log, seed_rows, row in zip(logs, rows, step):
-                log.append(row)
-                seed_rows.append(row)
-            bar.update(1)
-            if runner.evaluation % config.loop.checkpoint_every == 0:
-                checkpoints.save(runner)
-            if runner.evaluation % config.loop.log_every == 0 or runner.done:
-                total = {key: sum(r[key] for r in step) for key in ("steps_outside", "resets", "recovery_steps")}
-                bar.set_postfix(  # coverage and QD-score: mean over seeds; counters: summed
-                    seeds=len(seeds), cov=f"{100 * np.mean([r['coverage'] for r in step]):.1f}%",
-                    qd=f"{np.mean([r['qd_score'] for r in step]):.0f}",
-                    out=total["steps_outside"], resets=total["resets"], rec=total["recovery_steps"],
-                )
-    finally:
-        bar.close()
-        for log in logs:
-            log.close()
-    if runner.evaluation not in checkpoints.steps():
-        checkpoints.save(runner)
-    if stop.requested:
-        print(f"stopped at evaluation {runner.evaluation}; continue with --resume {run_dir}")
-    for i, (s, d) in enumerate(zip(seeds, dirs)):
-        real, arena = take_seed(runner.arrays.real, i), take_seed(runner.arena, i)
-        _write_results(seed_config(config, run_dir, s), d, real, arena, rows[i])
+    with _StopRequest() as stop:
+        bar = tqdm(total=config.loop.budget, initial=runner.evaluation, unit="eval", disable=not progress, dynamic_ncols=True)
+        try:
+            while not runner.done and not stop.requested:
+                step = [{k: v for k, v in row.items() if k != "seed"} for row in runner.step()]
+                logs = logs or [MetricsLog(d, list(step[0])) for d in dirs]
+                for log, seed_rows, row in zip(logs, rows, step):
+                    log.append(row)
+                    seed_rows.append(row)
+                bar.update(1)
+                if runner.evaluation % config.loop.checkpoint_every == 0:
+                    checkpoints.save(runner)
+                if runner.evaluation % config.loop.log_every == 0 or runner.done:
+                    total = {key: sum(r[key] for r in step) for key in ("steps_outside", "resets", "recovery_steps")}
+                    bar.set_postfix(  # coverage and QD-score: mean over seeds; counters: summed
+                        seeds=len(seeds), cov=f"{100 * np.mean([r['coverage'] for r in step]):.1f}%",
+                        qd=f"{np.mean([r['qd_score'] for r in step]):.0f}",
+                        out=total["steps_outside"], resets=total["resets"], rec=total["recovery_steps"],
+                    )
+        finally:
+            bar.close()
+            for log in logs:
+                log.close()
+        if runner.evaluation not in checkpoints.steps():
+            checkpoints.save(runner)
+        if stop.requested:
+            print(f"stopped at evaluation {runner.evaluation}; continue with --resume {run_dir}")
+        for i, (s, d) in enumerate(zip(seeds, dirs)):
+            real, arena = take_seed(runner.arrays.real, i), take_seed(runner.arena, i)
+            _write_results(seed_config(config, run_dir, s), d, real, arena, rows[i])
     return run_dir
 
 

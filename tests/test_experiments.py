@@ -227,23 +227,29 @@ def _alive(pid: int) -> bool:
 
 @pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads child processes from Linux /proc")
 def test_a_sigterm_to_the_script_stops_its_runs_too(tmp_path):
-    """Killing an experiment script (not its process group) ends the runs its pool spawned."""
-    cmd = [sys.executable, "table1.py", "--budget", "100000", "--seeds", "2", "--jobs", "2", "--run-only", "rf_qd",
+    """Killing an experiment script (not its process group) ends the runs its pool spawned, and none of
+    the runs still waiting for a worker starts (4 runs, 2 workers: the pool has one queued already)."""
+    cmd = [sys.executable, "table1.py", "--budget", "100000", "--seeds", "4", "--jobs", "2", "--run-only", "rf_qd",
            "--runs", str(tmp_path / "runs"), *TINY]
     err = tmp_path / "stderr.txt"  # a file, not a pipe: workers left running would hold a pipe open
     with err.open("w") as stderr:
         script = subprocess.Popen(cmd, cwd=EXPERIMENTS, stdout=subprocess.DEVNULL, stderr=stderr)
     workers: list[int] = []
+
+    def logging_runs() -> list[Path]:
+        return [log for log in (tmp_path / "runs").rglob("metrics.csv") if len(log.read_text().splitlines()) > 1]
+
     try:
-        for _ in range(600):
+        for _ in range(1800):  # until both workers' runs are in their loops, with train's signal handler
             workers = _workers(script.pid)
-            if len(workers) == 2 or script.poll() is not None:
+            if len(logging_runs()) == 2 or script.poll() is not None:
                 break
             time.sleep(0.1)
-        assert len(workers) == 2, "the pool's two workers never started"
+        assert len(workers) == 2 and len(logging_runs()) == 2, "the pool's two runs never started"
         script.send_signal(signal.SIGTERM)
-        script.wait(timeout=60)
+        script.wait(timeout=120)
         assert script.returncode == 128 + signal.SIGTERM and "Traceback" not in err.read_text(), err.read_text()[-2000:]
+        assert len(list((tmp_path / "runs").rglob("metrics.csv"))) == 2, "a run waiting for a worker started"
         for _ in range(100):
             if not any(map(_alive, workers)):
                 break

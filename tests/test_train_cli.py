@@ -118,6 +118,29 @@ def _same_archives(a_dir, b_dir) -> None:
         np.testing.assert_array_equal(a[key], b[key])
 
 
+@pytest.mark.parametrize("seeds", [None, [0, 1]], ids=["sequential", "batched"])
+def test_a_run_puts_the_callers_signal_handlers_back(tmp_path, seeds):
+    """Inside ``run`` SIGINT/SIGTERM only ask it to stop; once it returns the caller's handlers are
+    back (a pool worker's next job, or Ctrl-C in a session, would otherwise find them swallowed)."""
+    from rfqd_jax.config import load_config
+    from rfqd_jax.train import run, run_batched
+
+    def callers(signum, frame):
+        raise AssertionError("no signal was sent")
+
+    before = {sig: signal.signal(sig, callers) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        config = load_config(overrides=TINY + ["loop.algorithm=vanilla_qd", "loop.budget=3", f"loop.run_dir={tmp_path}"])
+        if seeds is None:
+            run(config, progress=False)
+        else:
+            run_batched(config, seeds, progress=False)
+        assert signal.getsignal(signal.SIGINT) is callers and signal.getsignal(signal.SIGTERM) is callers
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, handler)
+
+
 def test_batched_seeds_write_what_sequential_runs_write(tmp_path):
     """``--seeds 0-1``: seed 1's directory holds the files of a sequential ``seed=1`` run, its log bit for bit."""
     common = TINY + ["loop.algorithm=vanilla_qd", "loop.budget=14", "arena.radius=0.4", "loop.random_init=4"]
