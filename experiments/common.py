@@ -51,20 +51,20 @@ def arguments(
     return parser.parse_args()
 
 
-def add_priorities(parser: argparse.ArgumentParser, priorities: Sequence[str]) -> None:
-    """``--priorities NAME[,NAME...]``: only these prioritisations of a script's sweep (default all),
-    each name checked against ``priorities``."""
+def add_subset(parser: argparse.ArgumentParser, flag: str, allowed: Sequence[str], what: str) -> None:
+    """``flag NAME[,NAME...]``: only these of a script's ``allowed`` names (default all), e.g.
+    ``--priorities``; each name is checked, an unknown one exits 2 naming the allowed ones."""
 
     def chosen(names: str) -> list[str]:
         picked = names.split(",")
-        unknown = [n for n in picked if n not in priorities]
+        unknown = [n for n in picked if n not in allowed]
         if unknown:
-            raise argparse.ArgumentTypeError(f"no such prioritisation {', '.join(unknown)}; allowed: {', '.join(priorities)}")
+            raise argparse.ArgumentTypeError(f"no such {what} {', '.join(unknown)}; allowed: {', '.join(allowed)}")
         return picked
 
     parser.add_argument(
-        "--priorities", type=chosen, default=list(priorities), metavar="NAME[,NAME...]",
-        help=f"only these prioritisations (a part of the runs and of the figure); default all: {','.join(priorities)}",
+        flag, type=chosen, default=list(allowed), metavar="NAME[,NAME...]",
+        help=f"only these {what}s (a part of the runs and of the figure); default all: {','.join(allowed)}",
     )
 
 

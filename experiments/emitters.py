@@ -22,7 +22,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from common import CONFIGS, add_priorities, arguments, curve, final, mean_std, median_band, run_grid, write_table  # noqa: E402
+from common import CONFIGS, add_subset, arguments, curve, final, mean_std, median_band, run_grid, write_table  # noqa: E402
 
 EMITTERS = ("iso_line_dd", "cma_max_disagreement", "cma_min_disagreement", "cma_random_direction")
 PRIORITIES = {"novelty": (0.0, 1.0), "high_disagreement": (1.0, 0.0), "low_disagreement": (-1.0, 0.0)}  # (disagreement, novelty)
@@ -40,7 +40,9 @@ def _moving_mean(values: np.ndarray, valid: np.ndarray, window: int) -> np.ndarr
 
 
 def main() -> None:
-    args = arguments(__doc__.split("\n\n")[0], default_budget=10_000, extra=lambda parser: add_priorities(parser, PRIORITIES))
+    args = arguments(
+        __doc__.split("\n\n")[0], default_budget=10_000, extra=lambda parser: add_subset(parser, "--priorities", PRIORITIES, "prioritisation")
+    )
     variants = {
         f"{e}-{p}": [f"imagination.emitter={e}", f"selection.disagreement_weight={PRIORITIES[p][0]}", f"selection.novelty_weight={PRIORITIES[p][1]}"]
         for e in EMITTERS

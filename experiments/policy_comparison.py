@@ -3,12 +3,14 @@
     python experiments/policy_comparison.py                 # 25 variants x 10 seeds x 10,000 evaluations
     python experiments/policy_comparison.py --budget 300 --seeds 2 --tag _cpu300 model.hidden_sizes=[64,64] model.model_step=10
     python experiments/policy_comparison.py --priorities novelty ...   # the paper's main comparison: 5 of the 25 variants
+    python experiments/policy_comparison.py --constraints gradient_contextual ...   # one constraint under every prioritisation
 
 Writes ``results/policy_comparison{tag}.csv``, ``.md`` and ``.png``.
 """
 
 from __future__ import annotations
 
+import argparse
 import csv
 
 import matplotlib
@@ -16,7 +18,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from common import CONFIGS, add_priorities, arguments, final, mean_std, run_grid, write_table  # noqa: E402
+from common import CONFIGS, add_subset, arguments, final, mean_std, run_grid, write_table  # noqa: E402
 
 CONSTRAINTS = ("minimal", "contextual", "gradient_minimal", "gradient_contextual", "soft")
 PRIORITIES = {  # (safety, disagreement, novelty) weights
@@ -28,14 +30,20 @@ PRIORITIES = {  # (safety, disagreement, novelty) weights
 }
 
 
+def _subsets(parser: argparse.ArgumentParser) -> None:
+    """The script's own flags: ``--constraints`` and ``--priorities`` pick a part of the grid."""
+    add_subset(parser, "--constraints", CONSTRAINTS, "constraint")
+    add_subset(parser, "--priorities", PRIORITIES, "prioritisation")
+
+
 def main() -> None:
-    args = arguments(__doc__.split("\n\n")[0], default_budget=10_000, extra=lambda parser: add_priorities(parser, PRIORITIES))
+    args = arguments(__doc__.split("\n\n")[0], default_budget=10_000, extra=_subsets)
     variants = {
         f"{c}-{p}": [
             f"selection.constraint={c}", f"selection.safety_weight={w[0]}",
             f"selection.disagreement_weight={w[1]}", f"selection.novelty_weight={w[2]}",
         ]
-        for c in CONSTRAINTS
+        for c in args.constraints
         for p, w in PRIORITIES.items()
         if p in args.priorities
     }
@@ -54,8 +62,8 @@ def main() -> None:
             lines.append(f"| {constraint} | {priority} | {mean_std(100 * cov)} | {mean_std(rec)} | {mean_std(out)} |")
             colour = f"C{CONSTRAINTS.index(constraint)}"
             ax.errorbar(rec.mean(), 100 * cov.mean(), xerr=rec.std(), yerr=100 * cov.std(), fmt=markers[priority], color=colour, alpha=0.8)
-    for i, c in enumerate(CONSTRAINTS):
-        ax.plot([], [], "s", color=f"C{i}", label=c)
+    for c in args.constraints:
+        ax.plot([], [], "s", color=f"C{CONSTRAINTS.index(c)}", label=c)
     for p, m in markers.items():
         ax.plot([], [], m, color="0.4", label=p)
     ax.set_xlabel("recovery steps")

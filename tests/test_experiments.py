@@ -177,7 +177,7 @@ def test_rooms_tables_and_figures_read_every_algorithm_and_room(per_seed_sweep, 
 @pytest.mark.slow
 def test_policy_comparison_table_and_figure_read_every_constraint_and_prioritisation(per_seed_sweep, tmp_path, monkeypatch):
     """policy_comparison.py: one row per (constraint, prioritisation) run at the budget, and the figure;
-    ``--priorities`` reads only those prioritisations' runs."""
+    ``--constraints`` and ``--priorities`` read only those variants' runs."""
     monkeypatch.syspath_prepend(str(EXPERIMENTS))
     from policy_comparison import CONSTRAINTS, PRIORITIES
 
@@ -193,13 +193,19 @@ def test_policy_comparison_table_and_figure_read_every_constraint_and_prioritisa
     ]
     assert len((tmp_path / "results" / "policy_comparison_t.md").read_text().splitlines()) == 2 + 25
     assert (tmp_path / "results" / "policy_comparison_t.png").stat().st_size > 10_000
-    novelty = _sweep("policy_comparison.py", tmp_path, "--budget", "10", "--seeds", "1", "--priorities", "novelty", timeout=300)
-    assert novelty.returncode == 0, novelty.stderr[-2000:]
-    table = list(csv.DictReader((tmp_path / "results" / "policy_comparison_t.csv").open()))
-    assert [(r["constraint"], r["priority"]) for r in table] == [(c, "novelty") for c in CONSTRAINTS]
-    wrong = _sweep("policy_comparison.py", tmp_path, "--priorities", "novelty,curiosity", timeout=300)
-    assert wrong.returncode == 2 and "Traceback" not in wrong.stderr
-    assert f"no such prioritisation curiosity; allowed: {', '.join(PRIORITIES)}" in wrong.stderr
+    for subset, expected in [
+        (["--priorities", "novelty"], [(c, "novelty") for c in CONSTRAINTS]),
+        (["--constraints", "soft,minimal", "--priorities", "safety,novelty"],
+         [("soft", "novelty"), ("soft", "safety"), ("minimal", "novelty"), ("minimal", "safety")]),
+    ]:
+        part = _sweep("policy_comparison.py", tmp_path, "--budget", "10", "--seeds", "1", *subset, timeout=300)
+        assert part.returncode == 0, part.stderr[-2000:]
+        table = list(csv.DictReader((tmp_path / "results" / "policy_comparison_t.csv").open()))
+        assert [(r["constraint"], r["priority"]) for r in table] == expected
+    for flag, name, allowed in [("--priorities", "prioritisation", list(PRIORITIES)), ("--constraints", "constraint", CONSTRAINTS)]:
+        wrong = _sweep("policy_comparison.py", tmp_path, flag, f"{allowed[0]},curiosity", timeout=300)
+        assert wrong.returncode == 2 and "Traceback" not in wrong.stderr
+        assert f"no such {name} curiosity; allowed: {', '.join(allowed)}" in wrong.stderr
 
 
 def _workers(pid: int) -> list[int]:
