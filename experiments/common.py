@@ -11,7 +11,7 @@ import os
 import signal
 import sys
 import warnings
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Collection, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -51,7 +51,7 @@ def arguments(
     return parser.parse_args()
 
 
-def add_subset(parser: argparse.ArgumentParser, flag: str, allowed: Sequence[str], what: str) -> None:
+def add_subset(parser: argparse.ArgumentParser, flag: str, allowed: Collection[str], what: str) -> None:
     """``flag NAME[,NAME...]``: only these of a script's ``allowed`` names (default all), e.g.
     ``--priorities``; each name is checked, an unknown one exits 2 naming the allowed ones."""
 
