@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import concurrent.futures as futures
 import contextlib
+import functools
 import multiprocessing
 import multiprocessing.synchronize
 import os
@@ -136,11 +137,11 @@ def _unless_stopped(job: Callable[..., str], *args: Any) -> str | None:
 
 
 @contextlib.contextmanager
-def _worker_pool(jobs: int) -> Iterator[futures.ProcessPoolExecutor]:
-    """``jobs`` spawned processes that stop with this one: a SIGTERM or Ctrl-C to the script ends
-    its runs too instead of leaving them writing run directories. A run under way takes the
-    signal as ``train`` does (checkpoint after the evaluation in hand, then stop), no queued run
-    starts, and the script exits once they have. Submit jobs as ``pool.submit(_unless_stopped, job, *args)``.
+def _worker_pool(jobs: int) -> Iterator[Callable[..., futures.Future]]:
+    """``submit(job, *args)`` onto ``jobs`` spawned processes that stop with this one: a SIGTERM or
+    Ctrl-C to the script ends its runs too instead of leaving them writing run directories. A run
+    under way takes the signal as ``train`` does (checkpoint after the evaluation in hand, then
+    stop), no queued run starts, and the script exits once they have.
     """
 
     def terminated(signum: int, frame: Any) -> None:
@@ -151,7 +152,7 @@ def _worker_pool(jobs: int) -> Iterator[futures.ProcessPoolExecutor]:
     stopped = context.Event()
     pool = futures.ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_note_stop_event, initargs=(stopped,))
     try:
-        yield pool
+        yield functools.partial(pool.submit, _unless_stopped)
     except (KeyboardInterrupt, SystemExit):
         stopped.set()
         pool.shutdown(wait=False, cancel_futures=True)
@@ -202,8 +203,8 @@ def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namesp
     from rfqd_jax.config import ConfigError
 
     failed: list[str] = []
-    with _worker_pool(args.jobs) as pool:
-        submitted = {key: pool.submit(_unless_stopped, *job) for key, job in jobs.items()}
+    with _worker_pool(args.jobs) as submit:
+        submitted = {key: submit(*job) for key, job in jobs.items()}
         for (name, job_seeds), fut in submitted.items():
             which = f"{name} seed{'s' if len(job_seeds) > 1 else ''} {', '.join(map(str, job_seeds))}"
             try:
