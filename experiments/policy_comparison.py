@@ -38,19 +38,19 @@ def _subsets(parser: argparse.ArgumentParser) -> None:
 
 def main() -> None:
     args = arguments(__doc__.split("\n\n")[0], default_budget=10_000, extra=_subsets)
+    weights = {p: PRIORITIES[p] for p in args.priorities}  # in the flag's order
     variants = {
         f"{c}-{p}": [
             f"selection.constraint={c}", f"selection.safety_weight={w[0]}",
             f"selection.disagreement_weight={w[1]}", f"selection.novelty_weight={w[2]}",
         ]
         for c in args.constraints
-        for p, w in PRIORITIES.items()
-        if p in args.priorities
+        for p, w in weights.items()
     }
     runs = run_grid(CONFIGS / "policy_comparison.yaml", variants, args)
     lines = ["| constraint | prioritisation | final coverage (%) | recovery steps | steps outside |", "| --- | --- | --- | --- | --- |"]
     fig, ax = plt.subplots(figsize=(7, 5))
-    markers = {p: m for p, m in zip(PRIORITIES, "os^vD") if p in args.priorities}
+    markers = dict(zip(PRIORITIES, "os^vD"))  # one marker per prioritisation in every figure
     with open(args.results / f"policy_comparison{args.tag}.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(["constraint", "priority", "seed", "coverage", "recovery_steps", "steps_outside"])
@@ -64,8 +64,8 @@ def main() -> None:
             ax.errorbar(rec.mean(), 100 * cov.mean(), xerr=rec.std(), yerr=100 * cov.std(), fmt=markers[priority], color=colour, alpha=0.8)
     for c in args.constraints:
         ax.plot([], [], "s", color=f"C{CONSTRAINTS.index(c)}", label=c)
-    for p, m in markers.items():
-        ax.plot([], [], m, color="0.4", label=p)
+    for p in args.priorities:
+        ax.plot([], [], markers[p], color="0.4", label=p)
     ax.set_xlabel("recovery steps")
     ax.set_ylabel("final coverage (%)")
     ax.legend(fontsize=7)

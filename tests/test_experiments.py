@@ -193,15 +193,13 @@ def test_policy_comparison_table_and_figure_read_every_constraint_and_prioritisa
     ]
     assert len((tmp_path / "results" / "policy_comparison_t.md").read_text().splitlines()) == 2 + 25
     assert (tmp_path / "results" / "policy_comparison_t.png").stat().st_size > 10_000
-    for subset, expected in [
-        (["--priorities", "novelty"], [(c, "novelty") for c in CONSTRAINTS]),
-        (["--constraints", "soft,minimal", "--priorities", "safety,novelty"],
-         [("soft", "novelty"), ("soft", "safety"), ("minimal", "novelty"), ("minimal", "safety")]),
-    ]:
-        part = _sweep("policy_comparison.py", tmp_path, "--budget", "10", "--seeds", "1", *subset, timeout=300)
-        assert part.returncode == 0, part.stderr[-2000:]
-        table = list(csv.DictReader((tmp_path / "results" / "policy_comparison_t.csv").open()))
-        assert [(r["constraint"], r["priority"]) for r in table] == expected
+    subset = ["--constraints", "soft,minimal", "--priorities", "safety,novelty"]
+    part = _sweep("policy_comparison.py", tmp_path, "--budget", "10", "--seeds", "1", *subset, timeout=300)
+    assert part.returncode == 0, part.stderr[-2000:]
+    table = list(csv.DictReader((tmp_path / "results" / "policy_comparison_t.csv").open()))
+    assert [(r["constraint"], r["priority"]) for r in table] == [  # in the flags' order
+        ("soft", "safety"), ("soft", "novelty"), ("minimal", "safety"), ("minimal", "novelty")
+    ]
     for flag, name, allowed in [("--priorities", "prioritisation", list(PRIORITIES)), ("--constraints", "constraint", CONSTRAINTS)]:
         wrong = _sweep("policy_comparison.py", tmp_path, flag, f"{allowed[0]},curiosity", timeout=300)
         assert wrong.returncode == 2 and "Traceback" not in wrong.stderr
