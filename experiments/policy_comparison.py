@@ -5,7 +5,8 @@
     python experiments/policy_comparison.py --priorities novelty ...   # the paper's main comparison: 5 of the 25 variants
     python experiments/policy_comparison.py --constraints gradient_contextual ...   # one constraint under every prioritisation
 
-Writes ``results/policy_comparison{tag}.csv``, ``.md`` and ``.png``.
+Writes ``results/policy_comparison{tag}.csv``, ``.md`` and ``.png``. The tables count fallbacks too:
+the evaluations at which no candidate passed the constraint (what ``selection.fallback`` then ran).
 """
 
 from __future__ import annotations
@@ -48,18 +49,24 @@ def main() -> None:
         for p, w in weights.items()
     }
     runs = run_grid(CONFIGS / "policy_comparison.yaml", variants, args)
-    lines = ["| constraint | prioritisation | final coverage (%) | recovery steps | steps outside |", "| --- | --- | --- | --- | --- |"]
+    lines = [
+        "| constraint | prioritisation | final coverage (%) | recovery steps | steps outside | fallbacks |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
     fig, ax = plt.subplots(figsize=(7, 5))
     markers = dict(zip(PRIORITIES, "os^vD"))  # one marker per prioritisation in every figure
+    keys = ("coverage", "recovery_steps", "steps_outside", "fallbacks")
     with open(args.results / f"policy_comparison{args.tag}.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
-        writer.writerow(["constraint", "priority", "seed", "coverage", "recovery_steps", "steps_outside"])
+        writer.writerow(["constraint", "priority", "seed", "coverage", "recovery_steps", "steps_outside", "fallbacks"])
         for name, dirs in runs.items():
             constraint, priority = name.split("-")
-            cov, rec, out = (final(dirs, k, args.budget) for k in ("coverage", "recovery_steps", "steps_outside"))
+            cov, rec, out, fallbacks = (final(dirs, k, args.budget) for k in keys)
             for s in range(len(dirs)):
-                writer.writerow([constraint, priority, s, cov[s], rec[s], out[s]])
-            lines.append(f"| {constraint} | {priority} | {mean_std(100 * cov)} | {mean_std(rec)} | {mean_std(out)} |")
+                writer.writerow([constraint, priority, s, cov[s], rec[s], out[s], fallbacks[s]])
+            lines.append(
+                f"| {constraint} | {priority} | {mean_std(100 * cov)} | {mean_std(rec)} | {mean_std(out)} | {mean_std(fallbacks)} |"
+            )
             colour = f"C{CONSTRAINTS.index(constraint)}"
             ax.errorbar(rec.mean(), 100 * cov.mean(), xerr=rec.std(), yerr=100 * cov.std(), fmt=markers[priority], color=colour, alpha=0.8)
     for c in args.constraints:

@@ -187,7 +187,7 @@ def test_policy_comparison_table_and_figure_read_every_constraint_and_prioritisa
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "finished" not in proc.stdout
     table = list(csv.DictReader((tmp_path / "results" / "policy_comparison_t.csv").open()))
-    keys = ("coverage", "recovery_steps", "steps_outside")
+    keys = ("coverage", "recovery_steps", "steps_outside", "fallbacks")
     assert [(f"{r['constraint']}-{r['priority']}", *(float(r[k]) for k in keys)) for r in table] == [
         (name, *(float(rows[name][-1][k]) for k in keys)) for name in variants
     ]
