@@ -54,10 +54,10 @@ def arguments(
 
 def add_subset(parser: argparse.ArgumentParser, flag: str, allowed: Collection[str], what: str) -> None:
     """``flag NAME[,NAME...]``: only these of a script's ``allowed`` names (default all), e.g.
-    ``--priorities``; each name is checked, an unknown one exits 2 naming the allowed ones."""
+    ``--priorities``, in the order given, each once; an unknown one exits 2 naming the allowed ones."""
 
     def chosen(names: str) -> list[str]:
-        picked = names.split(",")
+        picked = list(dict.fromkeys(names.split(",")))  # a name given twice is one row, one legend entry
         unknown = [n for n in picked if n not in allowed]
         if unknown:
             raise argparse.ArgumentTypeError(f"no such {what} {', '.join(unknown)}; allowed: {', '.join(allowed)}")

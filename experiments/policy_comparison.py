@@ -58,12 +58,12 @@ def main() -> None:
     keys = ("coverage", "recovery_steps", "steps_outside", "fallbacks")
     with open(args.results / f"policy_comparison{args.tag}.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
-        writer.writerow(["constraint", "priority", "seed", "coverage", "recovery_steps", "steps_outside", "fallbacks"])
+        writer.writerow(["constraint", "priority", "seed", *keys])
         for name, dirs in runs.items():
             constraint, priority = name.split("-")
-            cov, rec, out, fallbacks = (final(dirs, k, args.budget) for k in keys)
+            cov, rec, out, fallbacks = values = [final(dirs, k, args.budget) for k in keys]
             for s in range(len(dirs)):
-                writer.writerow([constraint, priority, s, cov[s], rec[s], out[s], fallbacks[s]])
+                writer.writerow([constraint, priority, s, *(v[s] for v in values)])
             lines.append(
                 f"| {constraint} | {priority} | {mean_std(100 * cov)} | {mean_std(rec)} | {mean_std(out)} | {mean_std(fallbacks)} |"
             )

@@ -99,6 +99,23 @@ def test_a_stopped_run_is_not_taken_for_a_finished_one(tmp_path, monkeypatch):
     assert not finished(run_dir, 3) and finished(run_dir, 2)
 
 
+def test_a_subset_flag_keeps_the_order_given_and_each_name_once(monkeypatch, capsys):
+    """``add_subset``: names in the order given, a repeated one once, the default all, an unknown one exit 2."""
+    import argparse
+
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    from common import add_subset
+
+    parser = argparse.ArgumentParser()
+    add_subset(parser, "--constraints", ("minimal", "soft", "contextual"), "constraint")
+    assert parser.parse_args([]).constraints == ["minimal", "soft", "contextual"]
+    assert parser.parse_args(["--constraints", "soft,minimal,soft"]).constraints == ["soft", "minimal"]
+    with pytest.raises(SystemExit) as exit_:
+        parser.parse_args(["--constraints", "soft,hard"])
+    assert exit_.value.code == 2
+    assert "no such constraint hard; allowed: minimal, soft, contextual" in capsys.readouterr().err
+
+
 def test_the_disagreement_curve_averages_only_steps_that_carry_one(monkeypatch):
     """Zeros (steps without a candidate) and the convolution's padding do not pull the mean down."""
     monkeypatch.syspath_prepend(str(EXPERIMENTS))
