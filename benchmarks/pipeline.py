@@ -77,14 +77,14 @@ def main() -> None:
     windows = {}
     start, snapshot = time.perf_counter(), None
     while not runner.done:
-        if runner.counters.evaluations == warm_from:
+        if runner.evaluation == warm_from:
             snapshot = (time.perf_counter(), dict(totals))
             compiles_before_warm = _COMPILES["count"]
-        _COMPILES["evaluation"] = runner.counters.evaluations
+        _COMPILES["evaluation"] = runner.evaluation
         runner.step()
-        if runner.counters.evaluations % args.progress_every == 0:
+        if runner.evaluation % args.progress_every == 0:
             parts = " ".join(f"{k} {v:.1f}" for k, v in sorted(totals.items()))
-            print(f"evaluation {runner.counters.evaluations}: {time.perf_counter() - start:.1f} s ({parts})", flush=True)
+            print(f"evaluation {runner.evaluation}: {time.perf_counter() - start:.1f} s ({parts})", flush=True)
     end = time.perf_counter()
     windows["whole"] = (end - start, dict(totals), args.budget)
     if snapshot is not None:

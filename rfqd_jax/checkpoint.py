@@ -92,10 +92,6 @@ AnyRunner = Runner | BatchedRunner
 """A sequential run or batched replications (S seeds, one checkpoint for all)."""
 
 
-def _evaluation(runner: AnyRunner) -> int:
-    return runner.evaluation if isinstance(runner, BatchedRunner) else runner.counters.evaluations
-
-
 def _python_state(runner: AnyRunner) -> dict[str, Any]:
     """The JSON side: the config, the counters (one mapping per seed for a batched run), the seeds."""
     state: dict[str, Any] = {"config": config_to_dict(runner.config)}
@@ -151,7 +147,7 @@ class RunCheckpoints:
         python = {**_python_state(runner), "buffer_rows": rows}
         meta = {**python, "digest": _digest(tree), "python_digest": _json_digest(python)}
         args = ocp.args.Composite(state=ocp.args.StandardSave(tree), meta=ocp.args.JsonSave(meta))
-        step = _evaluation(runner)
+        step = runner.evaluation
         self._manager.save(step, args=args, force=True)
         self._manager.wait_until_finished()
         step_dir = self._root / str(step)

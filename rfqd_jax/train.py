@@ -29,7 +29,7 @@ from collections import Counter
 from dataclasses import replace
 from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
@@ -37,6 +37,7 @@ from rfqd_jax.config import Config, ConfigError, load_config
 
 if TYPE_CHECKING:
     from rfqd_jax.arenas import Arena
+    from rfqd_jax.checkpoint import AnyRunner, RunCheckpoints
     from rfqd_jax.qd.repertoire import Repertoire
 
 EXIT_CONFIG_ERROR = 2
@@ -144,55 +145,108 @@ class _StopRequest:
 
 def run(config: Config, progress: bool = True, resume: bool = False, allow_config_change: bool = False) -> Path:
     """Execute (or continue) the run of ``config``; returns its run directory."""
-    from tqdm import tqdm
-
     from rfqd_jax.algorithms.loop import Runner
-    from rfqd_jax.checkpoint import CheckpointError, RunCheckpoints
-    from rfqd_jax.run_log import MetricsLog, read_metrics, truncate_metrics, write_config
+    from rfqd_jax.checkpoint import RunCheckpoints
+    from rfqd_jax.run_log import write_config
 
     run_dir = Path(config.loop.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     runner = Runner(config)
     checkpoints = RunCheckpoints(run_dir, config.loop.keep_checkpoints)
-    rows: list[dict] = []
-    if not resume and (checkpoints.steps() or (run_dir / "metrics.csv").exists()):
-        raise CheckpointError(f"{run_dir} already holds a run: continue it with --resume {run_dir} or pick another --run-dir")
-    if resume:
-        restored = checkpoints.restore(runner, allow_config_change)
-        truncate_metrics(run_dir, restored.evaluation)
-        rows = read_metrics(run_dir) if (run_dir / "metrics.csv").exists() else []
-        print(f"resuming {run_dir} at evaluation {restored.evaluation}")
-    else:
-        checkpoints.save(runner)  # evaluation 0: a run killed before its first checkpoint can still be resumed
+    rows = _begin(runner, checkpoints, run_dir, [run_dir], resume, allow_config_change)
     write_config(config, run_dir)
-    log: MetricsLog | None = None  # opened at the first row: its columns are the row's
+    _execute(runner, checkpoints, run_dir, [run_dir], rows, progress, lambda: [runner.step()])
+    _write_results(config, run_dir, runner.arrays.real, runner.arena, rows[0])
+    return run_dir
+
+
+def _begin(
+    runner: AnyRunner, checkpoints: RunCheckpoints, run_dir: Path, dirs: list[Path], resume: bool, allow_config_change: bool
+) -> list[list[dict[str, Any]]]:
+    """Restore ``runner`` from the newest intact checkpoint in ``run_dir`` (``resume``) or checkpoint evaluation 0.
+
+    Returns the metric rows each of ``dirs`` (``[run_dir]``, or one per seed) holds up to the
+    restored evaluation.
+
+    Raises:
+        CheckpointError: a new run into a directory that holds one, or no intact checkpoint to resume.
+    """
+    from rfqd_jax.checkpoint import CheckpointError
+    from rfqd_jax.run_log import read_metrics, truncate_metrics
+
+    if not resume:
+        if checkpoints.steps() or any((d / "metrics.csv").exists() for d in [run_dir, *dirs]):
+            raise CheckpointError(f"{run_dir} already holds a run: continue it with --resume {run_dir} or pick another --run-dir")
+        checkpoints.save(runner)  # evaluation 0: a run killed before its first checkpoint can still be resumed
+        return [[] for _ in dirs]
+    restored = checkpoints.restore(runner, allow_config_change)
+    rows = []
+    for d in dirs:
+        truncate_metrics(d, restored.evaluation)
+        rows.append(read_metrics(d) if (d / "metrics.csv").exists() else [])
+    seeds = f" ({len(dirs)} seeds)" if len(dirs) > 1 else ""
+    print(f"resuming {run_dir} at evaluation {restored.evaluation}{seeds}")
+    return rows
+
+
+def _execute(
+    runner: AnyRunner,
+    checkpoints: RunCheckpoints,
+    run_dir: Path,
+    dirs: list[Path],
+    rows: list[list[dict[str, Any]]],
+    progress: bool,
+    step: Callable[[], list[dict[str, Any]]],
+) -> None:
+    """Step ``runner`` until its budget is spent or SIGINT/SIGTERM, then checkpoint where it stopped.
+
+    ``step`` executes one evaluation and returns one log row per directory of ``dirs``; each row
+    is appended to that directory's ``metrics.csv`` and to its list in ``rows``. A checkpoint is
+    saved every ``loop.checkpoint_every`` evaluations.
+    """
+    from tqdm import tqdm
+
+    from rfqd_jax.run_log import MetricsLog
+
+    loop = runner.config.loop
+    logs: list[MetricsLog] = []  # opened at the first rows: their columns are the rows'
     with _StopRequest() as stop:
-        bar = tqdm(total=config.loop.budget, initial=runner.counters.evaluations, unit="eval", disable=not progress, dynamic_ncols=True)
+        bar = tqdm(total=loop.budget, initial=runner.evaluation, unit="eval", disable=not progress, dynamic_ncols=True)
         try:
             while not runner.done and not stop.requested:
-                row = runner.step()
-                if log is None:
-                    log = MetricsLog(run_dir, list(row))
-                log.append(row)
-                rows.append(row)
+                step_rows = [{k: v for k, v in row.items() if k != "seed"} for row in step()]
+                logs = logs or [MetricsLog(d, list(step_rows[0])) for d in dirs]
+                for log, dir_rows, row in zip(logs, rows, step_rows):
+                    log.append(row)
+                    dir_rows.append(row)
                 bar.update(1)
-                if row["evaluation"] % config.loop.checkpoint_every == 0:
+                if runner.evaluation % loop.checkpoint_every == 0:
                     checkpoints.save(runner)
-                if row["evaluation"] % config.loop.log_every == 0 or runner.done:
-                    bar.set_postfix(
-                        cov=f"{100 * row['coverage']:.1f}%", qd=f"{row['qd_score']:.0f}",
-                        out=row["steps_outside"], resets=row["resets"], rec=row["recovery_steps"],
-                    )
+                if runner.evaluation % loop.log_every == 0 or runner.done:
+                    bar.set_postfix(**_postfix(step_rows))
         finally:
             bar.close()
-            if log is not None:
+            for log in logs:
                 log.close()
-        if runner.counters.evaluations not in checkpoints.steps():
+        if runner.evaluation not in checkpoints.steps():
             checkpoints.save(runner)
         if stop.requested:
-            print(f"stopped at evaluation {runner.counters.evaluations}; continue with --resume {run_dir}")
-        _write_results(config, run_dir, runner.arrays.real, runner.arena, rows)
-    return run_dir
+            print(f"stopped at evaluation {runner.evaluation}; continue with --resume {run_dir}")
+
+
+def _postfix(step_rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The progress bar's summary of one evaluation's rows (one per seed).
+
+    Coverage and QD-score are the mean over seeds; the safety counters are summed.
+    """
+    total = {key: sum(r[key] for r in step_rows) for key in ("steps_outside", "resets", "recovery_steps")}
+    summary: dict[str, Any] = {"seeds": len(step_rows)} if len(step_rows) > 1 else {}
+    summary.update(
+        cov=f"{100 * np.mean([r['coverage'] for r in step_rows]):.1f}%",
+        qd=f"{np.mean([r['qd_score'] for r in step_rows]):.0f}",
+        out=total["steps_outside"], resets=total["resets"], rec=total["recovery_steps"],
+    )
+    return summary
 
 
 def _write_results(config: Config, run_dir: Path, real: Repertoire, arena: Arena, rows: list[dict[str, Any]]) -> None:
@@ -226,11 +280,9 @@ def run_batched(
             ``parallel.devices`` that does not fit the seeds or the machine.
         CheckpointError: the run directory holds another run, or no intact checkpoint to resume.
     """
-    from tqdm import tqdm
-
     from rfqd_jax.algorithms.replications import BatchedRunner
-    from rfqd_jax.checkpoint import CheckpointError, RunCheckpoints
-    from rfqd_jax.run_log import MetricsLog, read_metrics, seed_dir, truncate_metrics, write_config, write_seeds
+    from rfqd_jax.checkpoint import RunCheckpoints
+    from rfqd_jax.run_log import seed_dir, write_config, write_seeds
     from rfqd_jax.seed_axis import take_seed
 
     if config.parallel.distributed:
@@ -244,54 +296,16 @@ def run_batched(
     dirs = [seed_dir(run_dir, s) for s in seeds]
     runner = BatchedRunner(config, seeds)
     checkpoints = RunCheckpoints(run_dir, config.loop.keep_checkpoints)
-    rows: list[list[dict[str, Any]]] = [[] for _ in seeds]
-    held = checkpoints.steps() or any((d / "metrics.csv").exists() for d in [run_dir, *dirs])
-    if not resume and held:
-        raise CheckpointError(f"{run_dir} already holds a run: continue it with --resume {run_dir} or pick another --run-dir")
-    if resume:
-        restored = checkpoints.restore(runner, allow_config_change)
-        for d, seed_rows in zip(dirs, rows):
-            truncate_metrics(d, restored.evaluation)
-            seed_rows.extend(read_metrics(d) if (d / "metrics.csv").exists() else [])
-        print(f"resuming {run_dir} at evaluation {restored.evaluation} ({len(seeds)} seeds)")
-    else:
-        checkpoints.save(runner)  # evaluation 0, as in run()
+    rows = _begin(runner, checkpoints, run_dir, dirs, resume, allow_config_change)
     write_config(config, run_dir)
     write_seeds(run_dir, seeds)
     for s, d in zip(seeds, dirs):
         d.mkdir(exist_ok=True)
         write_config(seed_config(config, run_dir, s), d)
-    logs: list[MetricsLog] = []
-    with _StopRequest() as stop:
-        bar = tqdm(total=config.loop.budget, initial=runner.evaluation, unit="eval", disable=not progress, dynamic_ncols=True)
-        try:
-            while not runner.done and not stop.requested:
-                step = [{k: v for k, v in row.items() if k != "seed"} for row in runner.step()]
-                logs = logs or [MetricsLog(d, list(step[0])) for d in dirs]
-                for log, seed_rows, row in zip(logs, rows, step):
-                    log.append(row)
-                    seed_rows.append(row)
-                bar.update(1)
-                if runner.evaluation % config.loop.checkpoint_every == 0:
-                    checkpoints.save(runner)
-                if runner.evaluation % config.loop.log_every == 0 or runner.done:
-                    total = {key: sum(r[key] for r in step) for key in ("steps_outside", "resets", "recovery_steps")}
-                    bar.set_postfix(  # coverage and QD-score: mean over seeds; counters: summed
-                        seeds=len(seeds), cov=f"{100 * np.mean([r['coverage'] for r in step]):.1f}%",
-                        qd=f"{np.mean([r['qd_score'] for r in step]):.0f}",
-                        out=total["steps_outside"], resets=total["resets"], rec=total["recovery_steps"],
-                    )
-        finally:
-            bar.close()
-            for log in logs:
-                log.close()
-        if runner.evaluation not in checkpoints.steps():
-            checkpoints.save(runner)
-        if stop.requested:
-            print(f"stopped at evaluation {runner.evaluation}; continue with --resume {run_dir}")
-        for i, (s, d) in enumerate(zip(seeds, dirs)):
-            real, arena = take_seed(runner.arrays.real, i), take_seed(runner.arena, i)
-            _write_results(seed_config(config, run_dir, s), d, real, arena, rows[i])
+    _execute(runner, checkpoints, run_dir, dirs, rows, progress, runner.step)
+    for i, (s, d) in enumerate(zip(seeds, dirs)):
+        real, arena = take_seed(runner.arrays.real, i), take_seed(runner.arena, i)
+        _write_results(seed_config(config, run_dir, s), d, real, arena, rows[i])
     return run_dir
 
 

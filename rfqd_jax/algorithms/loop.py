@@ -347,9 +347,14 @@ class Runner:
         self.last_train_report: Any = None
 
     @property
+    def evaluation(self) -> int:
+        """Evaluations executed so far."""
+        return self.counters.evaluations
+
+    @property
     def done(self) -> bool:
         """The evaluation budget is spent."""
-        return self.counters.evaluations >= self.config.loop.budget
+        return self.evaluation >= self.config.loop.budget
 
     def place(self, tree: Any) -> Any:
         """``tree`` committed to the run's device, the first of the mesh if there is one.
@@ -362,7 +367,7 @@ class Runner:
         return jax.device_put(tree, self.placement)
 
     def _keys(self) -> tuple[PRNGKey, ...]:
-        return _step_keys(self.arrays.key, self.counters.evaluations)
+        return _step_keys(self.arrays.key, self.evaluation)
 
     def _retrain(self, key: PRNGKey) -> None:
         self.arrays = self.arrays.replace(model_state=self._train(key))
@@ -408,7 +413,7 @@ class Runner:
         """Genotype (36,), its predicted disagreement, the mode, and whether it may be archived."""
         cfg = self.config
         algorithm = cfg.loop.algorithm
-        initialising = self.counters.evaluations < cfg.loop.random_init
+        initialising = self.evaluation < cfg.loop.random_init
         if initialising and algorithm != "rf_qd":
             return self._random(keys[0])
         if algorithm == "vanilla_qd":
