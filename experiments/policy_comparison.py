@@ -4,21 +4,27 @@
     python experiments/policy_comparison.py --budget 300 --seeds 2 --tag _cpu300 model.hidden_sizes=[64,64] model.model_step=10
     python experiments/policy_comparison.py --priorities novelty ...   # the paper's main comparison: 5 of the 25 variants
     python experiments/policy_comparison.py --constraints gradient_contextual ...   # one constraint under every prioritisation
+    python experiments/policy_comparison.py --from-csv results/a.csv results/b.csv --tag _all   # parts run apart, as one
 
 Writes ``results/policy_comparison{tag}.csv``, ``.md`` and ``.png``. The tables count fallbacks too:
 the evaluations at which no candidate passed the constraint (what ``selection.fallback`` then ran).
+``--from-csv`` runs nothing: it makes the table and figure from the per-seed rows of earlier CSVs
+(parts of the grid run in different sessions, whose run directories are gone); each chosen
+configuration needs seeds 0..N-1 (``--seeds N``) among them, and a seed two files give must agree.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+import numpy as np  # noqa: E402
 from common import CONFIGS, add_subset, arguments, final, mean_std, run_grid, write_table  # noqa: E402
 
 CONSTRAINTS = ("minimal", "contextual", "gradient_minimal", "gradient_contextual", "soft")
@@ -29,41 +35,81 @@ PRIORITIES = {  # (safety, disagreement, novelty) weights
     "safety": (1.0, 0.0, 0.0),
     "safety_low_disagreement": (1.0, -1.0, 0.0),
 }
+KEYS = ("coverage", "recovery_steps", "steps_outside", "fallbacks")
+"""The per-seed values of each configuration, at the budget: the CSV's columns after the seed."""
 
 
 def _subsets(parser: argparse.ArgumentParser) -> None:
     """The script's own flags: ``--constraints`` and ``--priorities`` pick a part of the grid."""
     add_subset(parser, "--constraints", CONSTRAINTS, "constraint")
     add_subset(parser, "--priorities", PRIORITIES, "prioritisation")
+    parser.add_argument(
+        "--from-csv", type=Path, nargs="+", metavar="CSV",
+        help="run nothing: the table and figure from these earlier per-seed CSVs of this script",
+    )
 
 
 def main() -> None:
     args = arguments(__doc__.split("\n\n")[0], default_budget=10_000, extra=_subsets)
-    weights = {p: PRIORITIES[p] for p in args.priorities}  # in the flag's order
-    variants = {
-        f"{c}-{p}": [
-            f"selection.constraint={c}", f"selection.safety_weight={w[0]}",
-            f"selection.disagreement_weight={w[1]}", f"selection.novelty_weight={w[2]}",
-        ]
-        for c in args.constraints
-        for p, w in weights.items()
-    }
-    runs = run_grid(CONFIGS / "policy_comparison.yaml", variants, args)
+    chosen = [(c, p) for c in args.constraints for p in args.priorities]  # in the flags' order
+    if args.from_csv:
+        values = read_tables(args.from_csv, chosen, args.seeds)
+        args.results.mkdir(parents=True, exist_ok=True)
+    else:
+        variants = {f"{c}-{p}": _overrides(c, *PRIORITIES[p]) for c, p in chosen}
+        runs = run_grid(CONFIGS / "policy_comparison.yaml", variants, args)
+        values = {(c, p): {k: final(runs[f"{c}-{p}"], k, args.budget) for k in KEYS} for c, p in chosen}
+    write_results(args, values)
+
+
+def _overrides(constraint: str, safety: float, disagreement: float, novelty: float) -> list[str]:
+    """The selection settings of one configuration of the grid."""
+    return [
+        f"selection.constraint={constraint}", f"selection.safety_weight={safety}",
+        f"selection.disagreement_weight={disagreement}", f"selection.novelty_weight={novelty}",
+    ]
+
+
+def read_tables(paths: list[Path], chosen: list[tuple[str, str]], seeds: int) -> dict[tuple[str, str], dict[str, np.ndarray]]:
+    """The (seeds,) values of every key of each ``chosen`` (constraint, prioritisation) from earlier CSVs.
+
+    Exits naming the file and row where two files disagree on a seed, or the configuration
+    whose seeds 0..seeds-1 are not all there.
+    """
+    found: dict[tuple[str, str, int], tuple[list[float], Path]] = {}
+    for path in paths:
+        with path.open(newline="") as fh:
+            for row in csv.DictReader(fh):
+                where = (row["constraint"], row["priority"], int(row["seed"]))
+                value = [float(row[k]) for k in KEYS]
+                if where in found and found[where][0] != value:
+                    raise SystemExit(f"error: {path} and {found[where][1]} disagree on {'/'.join(map(str, where))}")
+                found.setdefault(where, (value, path))
+    values = {}
+    for c, p in chosen:
+        missing = [s for s in range(seeds) if (c, p, s) not in found]
+        if missing:
+            raise SystemExit(f"error: no row of {c}-{p} seed {', '.join(map(str, missing))} in {', '.join(map(str, paths))}")
+        per_seed = np.array([found[(c, p, s)][0] for s in range(seeds)])
+        values[(c, p)] = dict(zip(KEYS, per_seed.T))
+    return values
+
+
+def write_results(args: argparse.Namespace, values: dict[tuple[str, str], dict[str, np.ndarray]]) -> None:
+    """The per-seed CSV, the table (mean ± std) and the figure of ``values``, in its order."""
     lines = [
         "| constraint | prioritisation | final coverage (%) | recovery steps | steps outside | fallbacks |",
         "| --- | --- | --- | --- | --- | --- |",
     ]
     fig, ax = plt.subplots(figsize=(7, 5))
     markers = dict(zip(PRIORITIES, "os^vD"))  # one marker per prioritisation in every figure
-    keys = ("coverage", "recovery_steps", "steps_outside", "fallbacks")
     with open(args.results / f"policy_comparison{args.tag}.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
-        writer.writerow(["constraint", "priority", "seed", *keys])
-        for name, dirs in runs.items():
-            constraint, priority = name.split("-")
-            cov, rec, out, fallbacks = values = [final(dirs, k, args.budget) for k in keys]
-            for s in range(len(dirs)):
-                writer.writerow([constraint, priority, s, *(v[s] for v in values)])
+        writer.writerow(["constraint", "priority", "seed", *KEYS])
+        for (constraint, priority), per_key in values.items():
+            cov, rec, out, fallbacks = (per_key[k] for k in KEYS)
+            for s in range(len(cov)):
+                writer.writerow([constraint, priority, s, *(per_key[k][s] for k in KEYS)])
             lines.append(
                 f"| {constraint} | {priority} | {mean_std(100 * cov)} | {mean_std(rec)} | {mean_std(out)} | {mean_std(fallbacks)} |"
             )

@@ -223,6 +223,44 @@ def test_policy_comparison_table_and_figure_read_every_constraint_and_prioritisa
         assert f"no such {name} curiosity; allowed: {', '.join(allowed)}" in wrong.stderr
 
 
+def test_policy_comparison_from_csv_joins_parts_run_apart_and_refuses_a_conflict_or_a_gap(tmp_path):
+    """``--from-csv``: the committed 1,000-evaluation tables of sessions 22 and 23 (their shared novelty
+    rows agree) as one table in the flags' order; a file that contradicts a seed, or a configuration
+    short of ``--seeds``, exits naming it and writes nothing."""
+    results = EXPERIMENTS / "results"
+    parts = [results / "policy_comparison_cpu1000.csv", results / "policy_comparison_cpu1000_safety.csv"]
+    given = {}
+    for part in parts:
+        for row in csv.DictReader(part.open()):
+            given[(row["constraint"], row["priority"], row["seed"])] = row
+    subset = ["--constraints", "soft,gradient_contextual", "--priorities", "safety,novelty", "--from-csv"]
+    proc = _sweep("policy_comparison.py", tmp_path, *subset, *map(str, parts), timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    table = list(csv.DictReader((tmp_path / "results" / "policy_comparison_t.csv").open()))
+    assert [(r["constraint"], r["priority"]) for r in table[::10]] == [
+        ("soft", "safety"), ("soft", "novelty"), ("gradient_contextual", "safety"), ("gradient_contextual", "novelty")
+    ]
+    assert table == [given[(r["constraint"], r["priority"], r["seed"])] for r in table]
+    assert not (tmp_path / "runs").exists()
+    assert (tmp_path / "results" / "policy_comparison_t.png").stat().st_size > 10_000
+
+    rows = list(csv.DictReader(parts[1].open()))
+    rows[3]["recovery_steps"] = "99.0"  # gradient_contextual / novelty / seed 3
+    edited = tmp_path / "edited.csv"
+    with edited.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    out = tmp_path / "conflict"
+    conflict = _sweep("policy_comparison.py", out, "--from-csv", str(parts[0]), str(edited), timeout=300)
+    assert conflict.returncode != 0 and "Traceback" not in conflict.stderr
+    assert f"{edited} and {parts[0]} disagree on gradient_contextual/novelty/3" in conflict.stderr
+    gap = _sweep("policy_comparison.py", out, "--priorities", "novelty,safety", "--from-csv", str(parts[0]), timeout=300)
+    assert gap.returncode != 0 and "Traceback" not in gap.stderr
+    assert "no row of minimal-safety seed 0, 1, 2, 3, 4, 5, 6, 7, 8, 9" in gap.stderr
+    assert not (out / "results").exists()
+
+
 def _workers(pid: int) -> list[int]:
     """The spawned pool workers among process ``pid``'s children (Linux /proc)."""
     children = Path(f"/proc/{pid}/task/{pid}/children")
