@@ -155,8 +155,9 @@ def run(config: Config, progress: bool = True, resume: bool = False, allow_confi
     checkpoints = RunCheckpoints(run_dir, config.loop.keep_checkpoints)
     rows = _begin(runner, checkpoints, run_dir, [run_dir], resume, allow_config_change)
     write_config(config, run_dir)
-    _execute(runner, checkpoints, run_dir, [run_dir], rows, progress, lambda: [runner.step()])
-    _write_results(config, run_dir, runner.arrays.real, runner.arena, rows[0])
+    with _StopRequest() as stop:  # a signal during the results' writing waits for it too
+        _execute(runner, checkpoints, run_dir, [run_dir], rows, progress, lambda: [runner.step()], stop)
+        _write_results(config, run_dir, runner.arrays.real, runner.arena, rows[0])
     return run_dir
 
 
@@ -197,8 +198,9 @@ def _execute(
     rows: list[list[dict[str, Any]]],
     progress: bool,
     step: Callable[[], list[dict[str, Any]]],
+    stop: _StopRequest,
 ) -> None:
-    """Step ``runner`` until its budget is spent or SIGINT/SIGTERM, then checkpoint where it stopped.
+    """Step ``runner`` until its budget is spent or ``stop`` is requested, then checkpoint where it stopped.
 
     ``step`` executes one evaluation and returns one log row per directory of ``dirs``; each row
     is appended to that directory's ``metrics.csv`` and to its list in ``rows``. A checkpoint is
@@ -210,28 +212,27 @@ def _execute(
 
     loop = runner.config.loop
     logs: list[MetricsLog] = []  # opened at the first rows: their columns are the rows'
-    with _StopRequest() as stop:
-        bar = tqdm(total=loop.budget, initial=runner.evaluation, unit="eval", disable=not progress, dynamic_ncols=True)
-        try:
-            while not runner.done and not stop.requested:
-                step_rows = [{k: v for k, v in row.items() if k != "seed"} for row in step()]
-                logs = logs or [MetricsLog(d, list(step_rows[0])) for d in dirs]
-                for log, dir_rows, row in zip(logs, rows, step_rows):
-                    log.append(row)
-                    dir_rows.append(row)
-                bar.update(1)
-                if runner.evaluation % loop.checkpoint_every == 0:
-                    checkpoints.save(runner)
-                if runner.evaluation % loop.log_every == 0 or runner.done:
-                    bar.set_postfix(**_postfix(step_rows))
-        finally:
-            bar.close()
-            for log in logs:
-                log.close()
-        if runner.evaluation not in checkpoints.steps():
-            checkpoints.save(runner)
-        if stop.requested:
-            print(f"stopped at evaluation {runner.evaluation}; continue with --resume {run_dir}")
+    bar = tqdm(total=loop.budget, initial=runner.evaluation, unit="eval", disable=not progress, dynamic_ncols=True)
+    try:
+        while not runner.done and not stop.requested:
+            step_rows = [{k: v for k, v in row.items() if k != "seed"} for row in step()]
+            logs = logs or [MetricsLog(d, list(step_rows[0])) for d in dirs]
+            for log, dir_rows, row in zip(logs, rows, step_rows):
+                log.append(row)
+                dir_rows.append(row)
+            bar.update(1)
+            if runner.evaluation % loop.checkpoint_every == 0:
+                checkpoints.save(runner)
+            if runner.evaluation % loop.log_every == 0 or runner.done:
+                bar.set_postfix(**_postfix(step_rows))
+    finally:
+        bar.close()
+        for log in logs:
+            log.close()
+    if runner.evaluation not in checkpoints.steps():
+        checkpoints.save(runner)
+    if stop.requested:
+        print(f"stopped at evaluation {runner.evaluation}; continue with --resume {run_dir}")
 
 
 def _postfix(step_rows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -302,10 +303,11 @@ def run_batched(
     for s, d in zip(seeds, dirs):
         d.mkdir(exist_ok=True)
         write_config(seed_config(config, run_dir, s), d)
-    _execute(runner, checkpoints, run_dir, dirs, rows, progress, runner.step)
-    for i, (s, d) in enumerate(zip(seeds, dirs)):
-        real, arena = take_seed(runner.arrays.real, i), take_seed(runner.arena, i)
-        _write_results(seed_config(config, run_dir, s), d, real, arena, rows[i])
+    with _StopRequest() as stop:  # as in run()
+        _execute(runner, checkpoints, run_dir, dirs, rows, progress, runner.step, stop)
+        for i, (s, d) in enumerate(zip(seeds, dirs)):
+            real, arena = take_seed(runner.arrays.real, i), take_seed(runner.arena, i)
+            _write_results(seed_config(config, run_dir, s), d, real, arena, rows[i])
     return run_dir
 
 
