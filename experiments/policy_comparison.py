@@ -73,18 +73,20 @@ def _overrides(constraint: str, safety: float, disagreement: float, novelty: flo
 def read_tables(paths: list[Path], chosen: list[tuple[str, str]], seeds: int) -> dict[tuple[str, str], dict[str, np.ndarray]]:
     """The (seeds,) values of every key of each ``chosen`` (constraint, prioritisation) from earlier CSVs.
 
-    Exits naming the file and row where two files disagree on a seed, or the configuration
-    whose seeds 0..seeds-1 are not all there.
+    Exits naming the file that cannot be read as such a CSV, the file and row where two files
+    disagree on a seed, or the configuration whose seeds 0..seeds-1 are not all there.
     """
     found: dict[tuple[str, str, int], tuple[list[float], Path]] = {}
     for path in paths:
-        with path.open(newline="") as fh:
-            for row in csv.DictReader(fh):
-                where = (row["constraint"], row["priority"], int(row["seed"]))
-                value = [float(row[k]) for k in KEYS]
-                if where in found and found[where][0] != value:
-                    raise SystemExit(f"error: {path} and {found[where][1]} disagree on {'/'.join(map(str, where))}")
-                found.setdefault(where, (value, path))
+        try:
+            with path.open(newline="") as fh:
+                rows = [((r["constraint"], r["priority"], int(r["seed"])), [float(r[k]) for k in KEYS]) for r in csv.DictReader(fh)]
+        except (OSError, KeyError, TypeError, ValueError) as err:
+            raise SystemExit(f"error: {path} is not a per-seed CSV of this script ({type(err).__name__}: {err})") from None
+        for where, value in rows:
+            if where in found and found[where][0] != value:
+                raise SystemExit(f"error: {path} and {found[where][1]} disagree on {'/'.join(map(str, where))}")
+            found.setdefault(where, (value, path))
     values = {}
     for c, p in chosen:
         missing = [s for s in range(seeds) if (c, p, s) not in found]

@@ -225,8 +225,8 @@ def test_policy_comparison_table_and_figure_read_every_constraint_and_prioritisa
 
 def test_policy_comparison_from_csv_joins_parts_run_apart_and_refuses_a_conflict_or_a_gap(tmp_path):
     """``--from-csv``: the committed 1,000-evaluation tables of sessions 22 and 23 (their shared novelty
-    rows agree) as one table in the flags' order; a file that contradicts a seed, or a configuration
-    short of ``--seeds``, exits naming it and writes nothing."""
+    rows agree) as one table in the flags' order; a file that contradicts a seed, a configuration
+    short of ``--seeds``, or a file that is not such a CSV exits naming it and writes nothing."""
     results = EXPERIMENTS / "results"
     parts = [results / "policy_comparison_cpu1000.csv", results / "policy_comparison_cpu1000_safety.csv"]
     given = {}
@@ -258,6 +258,10 @@ def test_policy_comparison_from_csv_joins_parts_run_apart_and_refuses_a_conflict
     gap = _sweep("policy_comparison.py", out, "--priorities", "novelty,safety", "--from-csv", str(parts[0]), timeout=300)
     assert gap.returncode != 0 and "Traceback" not in gap.stderr
     assert "no row of minimal-safety seed 0, 1, 2, 3, 4, 5, 6, 7, 8, 9" in gap.stderr
+    for wrong in [tmp_path / "missing.csv", EXPERIMENTS / "results" / "table1_gpu8000.csv"]:  # absent; another script's
+        unread = _sweep("policy_comparison.py", out, "--from-csv", str(parts[0]), str(wrong), timeout=300)
+        assert unread.returncode != 0 and "Traceback" not in unread.stderr
+        assert f"error: {wrong} is not a per-seed CSV of this script" in unread.stderr
     assert not (out / "results").exists()
 
 
