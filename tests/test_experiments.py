@@ -258,7 +258,7 @@ def test_policy_comparison_from_csv_joins_parts_run_apart_and_refuses_a_conflict
     gap = _sweep("policy_comparison.py", out, "--priorities", "novelty,safety", "--from-csv", str(parts[0]), timeout=300)
     assert gap.returncode != 0 and "Traceback" not in gap.stderr
     assert "no row of minimal-safety seed 0, 1, 2, 3, 4, 5, 6, 7, 8, 9" in gap.stderr
-    for wrong in [tmp_path / "missing.csv", EXPERIMENTS / "results" / "table1_gpu8000.csv"]:  # absent; another script's
+    for wrong in [tmp_path / "missing.csv", results / "table1_gpu8000.csv"]:  # absent; another script's
         unread = _sweep("policy_comparison.py", out, "--from-csv", str(parts[0]), str(wrong), timeout=300)
         assert unread.returncode != 0 and "Traceback" not in unread.stderr
         assert f"error: {wrong} is not a per-seed CSV of this script" in unread.stderr
