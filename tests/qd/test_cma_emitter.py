@@ -153,8 +153,13 @@ def test_restart_when_the_distribution_degenerates() -> None:
 
 def test_random_direction_emitter_climbs_along_its_direction() -> None:
     # Linear descriptor map d(g) = (g - 0.5) A over the unit box; all fitnesses equal, so only new cells count.
+    # Cells of 0.015, a third of the sample cloud's spread in descriptor space (~0.05), so every
+    # generation of the climb finds new cells. With 50 x 50 cells a generation could add none and
+    # restart the emitter as early as generation 1, depending on how the CPU rounds (AVX-512 and
+    # AVX2 machines differed); with 200 x 200, 24 seeds x descriptor maps ran 40 generations each
+    # without a restart.
     a = jnp.asarray(np.random.default_rng(0).normal(size=(N, 2)) * 0.083, jnp.float32)
-    rep = grid_repertoire((50, 50), N, -1.5, 1.5)
+    rep = grid_repertoire((200, 200), N, -1.5, 1.5)
     rep, _ = add(rep, jnp.full((1, N), 0.5), jnp.zeros((1, 2)), jnp.zeros(1))
     hp = cma.cma_hyperparameters(N, POP, 0.1)
 
@@ -174,8 +179,8 @@ def test_random_direction_emitter_climbs_along_its_direction() -> None:
         for i in range(25):
             state, archive, value = generation(state, archive, jax.random.key(100 * seed + i))
             best.append(float(value))
-        # No restart yet (measured first restarts at generations 25-33), and the projection
-        # climbed from ~0.05 (one sample cloud) to over 80% of the box's maximum.
+        # No restart, and the projection climbed from ~0.1 of the box's maximum (one sample cloud;
+        # measured 0.07-0.12) to over 80 % of it (measured 0.91-0.99).
         assert int(state.restarts) == 0
         assert best[0] < 0.15 * box_max and best[-1] > 0.8 * box_max
         assert best[12] > 2 * best[0]
