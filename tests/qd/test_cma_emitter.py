@@ -155,9 +155,9 @@ def test_random_direction_emitter_climbs_along_its_direction() -> None:
     # Linear descriptor map d(g) = (g - 0.5) A over the unit box; all fitnesses equal, so only new cells count.
     # Cells of 0.015, a third of the sample cloud's spread in descriptor space (~0.05), so every
     # generation of the climb finds new cells. With 50 x 50 cells a generation could add none and
-    # restart the emitter as early as generation 1, depending on how the CPU rounds (AVX-512 and
-    # AVX2 machines differed); with 200 x 200, 24 seeds x descriptor maps ran 40 generations each
-    # without a restart.
+    # restart the emitter as early as generation 1, depending on how the CPU rounds (seed 2 did on
+    # an AVX-512 machine, not on the earlier ones); with 200 x 200, 24 seeds x descriptor maps ran
+    # 40 generations each without a restart.
     a = jnp.asarray(np.random.default_rng(0).normal(size=(N, 2)) * 0.083, jnp.float32)
     rep = grid_repertoire((200, 200), N, -1.5, 1.5)
     rep, _ = add(rep, jnp.full((1, N), 0.5), jnp.zeros((1, 2)), jnp.zeros(1))
