@@ -268,6 +268,14 @@ def final(runs: Sequence[Path], key: str, budget: int) -> np.ndarray:
     return np.array([metrics(r, budget)[-1][key] for r in runs], dtype=float)
 
 
+def exits_after_fallback(run_dir: Path, budget: int) -> int:
+    """How many of the run's steps up to ``budget`` that ended outside the safe region were fallback selections."""
+    rows = metrics(run_dir, budget)
+    fallbacks = np.array([0] + [row["fallbacks"] for row in rows])
+    outside = np.array([row["end_distance"] <= 0.0 for row in rows])
+    return int(np.sum(outside & (np.diff(fallbacks) > 0)))
+
+
 def curve(runs: Sequence[Path], key: str, budget: int) -> tuple[np.ndarray, np.ndarray]:
     """Evaluations (T,) and values (S, T) of ``key`` over every run, up to evaluation ``budget``."""
     rows = [metrics(r, budget) for r in runs]
@@ -307,7 +315,9 @@ def budget_line(args: argparse.Namespace) -> str:
 
 
 def mean_std(values: np.ndarray, digits: int = 1) -> str:
-    """``mean +- std`` as the paper writes it, ``digits`` after the point."""
+    """``mean +- std`` as the paper writes it, ``digits`` after the point; ``n/a`` where a value is unknown (NaN)."""
+    if np.isnan(values).any():
+        return "n/a"
     return f"{values.mean():.{digits}f} ± {values.std():.{digits}f}"
 
 

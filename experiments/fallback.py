@@ -17,14 +17,13 @@ The ``safest`` variant is Table 1's RF-QD run (``RUNS/table1{tag}/rf_qd``): with
 from __future__ import annotations
 
 import csv
-from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 
-from common import CONFIGS, arguments, budget_line, curves_figure, final, mean_std, metrics, run_grid, write_table  # noqa: E402
+from common import CONFIGS, arguments, budget_line, curves_figure, exits_after_fallback, final, mean_std, run_grid, write_table  # noqa: E402
 
 VARIANTS = {  # run directory -> (label, overrides beside loop.algorithm=rf_qd)
     "rf_qd": ("safest", []),
@@ -32,14 +31,6 @@ VARIANTS = {  # run directory -> (label, overrides beside loop.algorithm=rf_qd)
     "rf_qd_refill_on_fallback": ("refill_then_safest", ["selection.refill_on_fallback=true"]),
 }
 KEYS = ("steps_outside", "resets", "recovery_steps", "fallbacks", "refills", "fallback_refills", "qd_score", "coverage")
-
-
-def exits_after_fallback(run_dir: Path, budget: int) -> int:
-    """How many of the run's steps up to ``budget`` that ended outside the safe region were fallback selections."""
-    rows = metrics(run_dir, budget)
-    fallbacks = np.array([0] + [row["fallbacks"] for row in rows])
-    outside = np.array([row["end_distance"] <= 0.0 for row in rows])
-    return int(np.sum(outside & (np.diff(fallbacks) > 0)))
 
 
 def main() -> None:

@@ -7,10 +7,14 @@
     python experiments/policy_comparison.py --from-csv results/a.csv results/b.csv --tag _all   # parts run apart, as one
 
 Writes ``results/policy_comparison{tag}.csv``, ``.md`` and ``.png``. The tables count fallbacks too:
-the evaluations at which no candidate passed the constraint (what ``selection.fallback`` then ran).
+the evaluations at which no candidate passed the constraint (what ``selection.fallback`` then ran),
+how many steps outside the safe region were such fallback selections, the refills of the candidate
+buffer (and those made at a fallback, ``selection.refill_on_fallback``) and the final QD-score.
 ``--from-csv`` runs nothing: it makes the table and figure from the per-seed rows of earlier CSVs
 (parts of the grid run in different sessions, whose run directories are gone); each chosen
-configuration needs seeds 0..N-1 (``--seeds N``) among them, and a seed two files give must agree.
+configuration needs seeds 0..N-1 (``--seeds N``) among them, and a seed two files give must agree
+on the columns both have. CSVs written before the later columns existed lack them: their cells
+read ``n/a`` unless another file gives that seed's.
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 import numpy as np  # noqa: E402
-from common import CONFIGS, add_subset, arguments, final, mean_std, run_grid, write_table  # noqa: E402
+from common import CONFIGS, add_subset, arguments, exits_after_fallback, final, mean_std, run_grid, write_table  # noqa: E402
 
 CONSTRAINTS = ("minimal", "contextual", "gradient_minimal", "gradient_contextual", "soft")
 PRIORITIES = {  # (safety, disagreement, novelty) weights
@@ -36,7 +40,9 @@ PRIORITIES = {  # (safety, disagreement, novelty) weights
     "safety_low_disagreement": (1.0, -1.0, 0.0),
 }
 KEYS = ("coverage", "recovery_steps", "steps_outside", "fallbacks")
-"""The per-seed values of each configuration, at the budget: the CSV's columns after the seed."""
+"""The per-seed values of each configuration at the budget that every CSV of this script holds."""
+LATER_KEYS = ("exits_after_fallback", "refills", "fallback_refills", "qd_score")
+"""The per-seed values the CSV holds after ``KEYS`` since session 29 (older CSVs lack them)."""
 
 
 def _subsets(parser: argparse.ArgumentParser) -> None:
@@ -58,8 +64,15 @@ def main() -> None:
     else:
         variants = {f"{c}-{p}": _overrides(c, *PRIORITIES[p]) for c, p in chosen}
         runs = run_grid(CONFIGS / "policy_comparison.yaml", variants, args)
-        values = {(c, p): {k: final(runs[f"{c}-{p}"], k, args.budget) for k in KEYS} for c, p in chosen}
+        values = {(c, p): _values(runs[f"{c}-{p}"], args.budget) for c, p in chosen}
     write_results(args, values)
+
+
+def _values(runs: list[Path], budget: int) -> dict[str, np.ndarray]:
+    """The (seeds,) value of every key of ``KEYS`` and ``LATER_KEYS`` in ``runs`` at evaluation ``budget``."""
+    values = {k: final(runs, k, budget) for k in (*KEYS, *LATER_KEYS) if k != "exits_after_fallback"}
+    values["exits_after_fallback"] = np.array([exits_after_fallback(r, budget) for r in runs], dtype=float)
+    return values
 
 
 def _overrides(constraint: str, safety: float, disagreement: float, novelty: float) -> list[str]:
@@ -73,48 +86,53 @@ def _overrides(constraint: str, safety: float, disagreement: float, novelty: flo
 def read_tables(paths: list[Path], chosen: list[tuple[str, str]], seeds: int) -> dict[tuple[str, str], dict[str, np.ndarray]]:
     """The (seeds,) values of every key of each ``chosen`` (constraint, prioritisation) from earlier CSVs.
 
-    Exits naming the file that cannot be read as such a CSV, the file and row where two files
-    disagree on a seed, or the configuration whose seeds 0..seeds-1 are not all there.
+    A ``LATER_KEYS`` value no file gives is NaN. Exits naming the file that cannot be read as such
+    a CSV, the files and row where two files disagree on a seed, or the configuration whose seeds
+    0..seeds-1 are not all there.
     """
-    found: dict[tuple[str, str, int], tuple[list[float], Path]] = {}
+    found: dict[tuple[str, str, int], tuple[dict[str, float], Path]] = {}
     for path in paths:
         try:
             with path.open(newline="") as fh:
-                rows = [((r["constraint"], r["priority"], int(r["seed"])), [float(r[k]) for k in KEYS]) for r in csv.DictReader(fh)]
+                rows = [
+                    ((r["constraint"], r["priority"], int(r["seed"])), {k: float(r[k]) for k in (*KEYS, *LATER_KEYS) if k in r or k in KEYS})
+                    for r in csv.DictReader(fh)
+                ]
         except (OSError, KeyError, TypeError, ValueError) as err:
             raise SystemExit(f"error: {path} is not a per-seed CSV of this script ({type(err).__name__}: {err})") from None
         for where, value in rows:
-            if where in found and found[where][0] != value:
-                raise SystemExit(f"error: {path} and {found[where][1]} disagree on {'/'.join(map(str, where))}")
-            found.setdefault(where, (value, path))
+            known, first = found.get(where, ({}, path))
+            if any(known[k] != v for k, v in value.items() if k in known):
+                raise SystemExit(f"error: {path} and {first} disagree on {'/'.join(map(str, where))}")
+            found[where] = ({**value, **known}, first)
     values = {}
     for c, p in chosen:
         missing = [s for s in range(seeds) if (c, p, s) not in found]
         if missing:
             raise SystemExit(f"error: no row of {c}-{p} seed {', '.join(map(str, missing))} in {', '.join(map(str, paths))}")
-        per_seed = np.array([found[(c, p, s)][0] for s in range(seeds)])
-        values[(c, p)] = dict(zip(KEYS, per_seed.T))
+        rows = [found[(c, p, s)][0] for s in range(seeds)]
+        values[(c, p)] = {k: np.array([row.get(k, np.nan) for row in rows]) for k in (*KEYS, *LATER_KEYS)}
     return values
 
 
 def write_results(args: argparse.Namespace, values: dict[tuple[str, str], dict[str, np.ndarray]]) -> None:
     """The per-seed CSV, the table (mean ± std) and the figure of ``values``, in its order."""
     lines = [
-        "| constraint | prioritisation | final coverage (%) | recovery steps | steps outside | fallbacks |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| constraint | prioritisation | final coverage (%) | recovery steps | steps outside | of them after a fallback "
+        "| fallbacks | refills | of them at a fallback | QD-score |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     fig, ax = plt.subplots(figsize=(7, 5))
     markers = dict(zip(PRIORITIES, "os^vD"))  # one marker per prioritisation in every figure
     with open(args.results / f"policy_comparison{args.tag}.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
-        writer.writerow(["constraint", "priority", "seed", *KEYS])
+        writer.writerow(["constraint", "priority", "seed", *KEYS, *LATER_KEYS])
         for (constraint, priority), per_key in values.items():
-            cov, rec, out, fallbacks = (per_key[k] for k in KEYS)
+            cov, rec = per_key["coverage"], per_key["recovery_steps"]
             for s in range(len(cov)):
-                writer.writerow([constraint, priority, s, *(per_key[k][s] for k in KEYS)])
-            lines.append(
-                f"| {constraint} | {priority} | {mean_std(100 * cov)} | {mean_std(rec)} | {mean_std(out)} | {mean_std(fallbacks)} |"
-            )
+                writer.writerow([constraint, priority, s, *(per_key[k][s] for k in (*KEYS, *LATER_KEYS))])
+            cells = [mean_std(per_key[k]) for k in ("recovery_steps", "steps_outside", "exits_after_fallback", "fallbacks", *LATER_KEYS[1:])]
+            lines.append(f"| {constraint} | {priority} | {mean_std(100 * cov)} | {' | '.join(cells)} |")
             colour = f"C{CONSTRAINTS.index(constraint)}"
             ax.errorbar(rec.mean(), 100 * cov.mean(), xerr=rec.std(), yerr=100 * cov.std(), fmt=markers[priority], color=colour, alpha=0.8)
     for c in args.constraints:

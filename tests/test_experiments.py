@@ -196,6 +196,7 @@ def test_policy_comparison_table_and_figure_read_every_constraint_and_prioritisa
     """policy_comparison.py: one row per (constraint, prioritisation) run at the budget, and the figure;
     ``--constraints`` and ``--priorities`` read only those variants' runs."""
     monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    from common import exits_after_fallback
     from policy_comparison import CONSTRAINTS, PRIORITIES
 
     variants = {f"{c}-{p}": "rf_qd" for c in CONSTRAINTS for p in PRIORITIES}
@@ -204,10 +205,12 @@ def test_policy_comparison_table_and_figure_read_every_constraint_and_prioritisa
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "finished" not in proc.stdout
     table = list(csv.DictReader((tmp_path / "results" / "policy_comparison_t.csv").open()))
-    keys = ("coverage", "recovery_steps", "steps_outside", "fallbacks")
+    keys = ("coverage", "recovery_steps", "steps_outside", "fallbacks", "refills", "fallback_refills", "qd_score")
     assert [(f"{r['constraint']}-{r['priority']}", *(float(r[k]) for k in keys)) for r in table] == [
         (name, *(float(rows[name][-1][k]) for k in keys)) for name in variants
     ]
+    exits = exits_after_fallback(per_seed_sweep / "runs" / "table1_t" / "rf_qd" / "seed0", 10)
+    assert [float(r["exits_after_fallback"]) for r in table] == [exits] * 25
     assert len((tmp_path / "results" / "policy_comparison_t.md").read_text().splitlines()) == 2 + 25
     assert (tmp_path / "results" / "policy_comparison_t.png").stat().st_size > 10_000
     subset = ["--constraints", "soft,minimal", "--priorities", "safety,novelty"]
@@ -240,9 +243,23 @@ def test_policy_comparison_from_csv_joins_parts_run_apart_and_refuses_a_conflict
     assert [(r["constraint"], r["priority"]) for r in table[::10]] == [
         ("soft", "safety"), ("soft", "novelty"), ("gradient_contextual", "safety"), ("gradient_contextual", "novelty")
     ]
-    assert table == [given[(r["constraint"], r["priority"], r["seed"])] for r in table]
+    later = ("exits_after_fallback", "refills", "fallback_refills", "qd_score")  # columns these older files lack
+    assert [{k: v for k, v in r.items() if k not in later} for r in table] == [given[(r["constraint"], r["priority"], r["seed"])] for r in table]
+    assert {r[k] for r in table for k in later} == {"nan"}
+    assert "| n/a | n/a | n/a |\n" in (tmp_path / "results" / "policy_comparison_t.md").read_text()
     assert not (tmp_path / "runs").exists()
     assert (tmp_path / "results" / "policy_comparison_t.png").stat().st_size > 10_000
+
+    newer = tmp_path / "newer.csv"  # a later run of some seeds, with the later columns
+    given_rows = list(csv.DictReader(parts[0].open()))[:3]
+    with newer.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=[*given_rows[0], *later])
+        writer.writeheader()
+        writer.writerows({**r, **{k: "7.0" for k in later}} for r in given_rows)
+    joined = _sweep("policy_comparison.py", tmp_path / "joined", "--priorities", "novelty", "--from-csv", str(parts[0]), str(newer), timeout=300)
+    assert joined.returncode == 0, joined.stderr[-2000:]
+    table = list(csv.DictReader((tmp_path / "joined" / "results" / "policy_comparison_t.csv").open()))
+    assert [r["qd_score"] for r in table[:4]] == ["7.0", "7.0", "7.0", "nan"]  # the later file fills the older one's gaps
 
     rows = list(csv.DictReader(parts[1].open()))
     rows[3]["recovery_steps"] = "99.0"  # gradient_contextual / novelty / seed 3
@@ -347,7 +364,7 @@ def test_fallback_script_reuses_table1s_rf_qd_runs_and_runs_the_recovery_fallbac
 
 def test_exits_after_a_fallback_are_the_steps_outside_whose_selection_fell_back(monkeypatch, tmp_path):
     monkeypatch.syspath_prepend(str(EXPERIMENTS))
-    from fallback import exits_after_fallback
+    from common import exits_after_fallback
 
     # evaluations 2 and 4 fell back (the counter rises there); 2, 3 and 5 ended outside
     (tmp_path / "metrics.csv").write_text(
