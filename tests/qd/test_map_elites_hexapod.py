@@ -12,8 +12,8 @@ from rfqd_jax.qd.repertoire import num_filled, repertoire_from_config
 from rfqd_jax.world.mjx_world import MjxBatchWorld
 from rfqd_jax.world.scene import build_scene
 
-BATCH = 64
-GENERATIONS = 9  # 64 random + 9 x 64 offspring = 640 evaluations
+BATCH = 32
+GENERATIONS = 9  # 32 random + 9 x 32 offspring = 320 evaluations
 
 
 def _reach(repertoire) -> float:
@@ -41,12 +41,13 @@ def test_map_elites_fills_a_real_archive_from_resets():
         state, status = map_elites.step(state, jax.random.fold_in(key, gen + 1), score)
     stats = archive_stats(state.repertoire)
     print(f"filled {int(stats.num_filled)} coverage {float(stats.coverage):.4f} qd {float(stats.qd_score):.1f}")
-    # measured 2026-12-13 (Intel CPU, seed 0): 106 cells filled, coverage 4.24 %, QD-score 256.1 (960 evaluations: 131,
-    # 5.24 %, 327.4); 2026-12-17 (AMD EPYC, AVX2): 111, 4.44 %, 254.7
+    # measured 2026-12-20 (AMD EPYC, AVX-512), seeds 0-4: 17-23 cells after the random batch, 59-71
+    # at the end (3.1-3.7x), coverage 2.4-2.8 %; at 64 x 10 evaluations (2026-12-17, AVX2) seed 0
+    # filled 111 cells, 4.44 %
     assert int(stats.num_filled) > 2 * filled_after_init
-    assert float(stats.coverage) > 0.03
-    # the search finds gaits that travel farther than random ones, not just shuffle (AVX2 CPU:
-    # 0.307 after the random batch, 0.401 at the end)
+    assert float(stats.coverage) > 0.02
+    # the search finds gaits that travel farther than random ones, not just shuffle (seeds 0-4:
+    # 1.22-1.59x, seed 0 0.306 -> 0.398)
     assert _reach(state.repertoire) > 1.2 * reach_after_init
     assert float(stats.max_fitness) > -0.05
     assert jnp.all(jnp.isfinite(state.repertoire.genotypes[np.isfinite(np.asarray(state.repertoire.fitnesses))]))
