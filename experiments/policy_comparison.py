@@ -42,7 +42,7 @@ PRIORITIES = {  # (safety, disagreement, novelty) weights
 KEYS = ("coverage", "recovery_steps", "steps_outside", "fallbacks")
 """The per-seed values of each configuration at the budget that every CSV of this script holds."""
 LATER_KEYS = ("exits_after_fallback", "refills", "fallback_refills", "qd_score")
-"""The per-seed values the CSV holds after ``KEYS`` since session 29 (older CSVs lack them)."""
+"""The per-seed values the CSV holds after ``KEYS``; CSVs written before these were added lack them."""
 
 
 def _subsets(parser: argparse.ArgumentParser) -> None:
@@ -94,10 +94,7 @@ def read_tables(paths: list[Path], chosen: list[tuple[str, str]], seeds: int) ->
     for path in paths:
         try:
             with path.open(newline="") as fh:
-                rows = [
-                    ((r["constraint"], r["priority"], int(r["seed"])), {k: float(r[k]) for k in (*KEYS, *LATER_KEYS) if k in r or k in KEYS})
-                    for r in csv.DictReader(fh)
-                ]
+                rows = [((r["constraint"], r["priority"], int(r["seed"])), _row_values(r)) for r in csv.DictReader(fh)]
         except (OSError, KeyError, TypeError, ValueError) as err:
             raise SystemExit(f"error: {path} is not a per-seed CSV of this script ({type(err).__name__}: {err})") from None
         for where, value in rows:
@@ -113,6 +110,11 @@ def read_tables(paths: list[Path], chosen: list[tuple[str, str]], seeds: int) ->
         rows = [found[(c, p, s)][0] for s in range(seeds)]
         values[(c, p)] = {k: np.array([row.get(k, np.nan) for row in rows]) for k in (*KEYS, *LATER_KEYS)}
     return values
+
+
+def _row_values(row: dict[str, str]) -> dict[str, float]:
+    """The values of one CSV row: every one of ``KEYS`` (KeyError if one is missing), those of ``LATER_KEYS`` it has."""
+    return {k: float(row[k]) for k in KEYS} | {k: float(row[k]) for k in LATER_KEYS if k in row}
 
 
 def write_results(args: argparse.Namespace, values: dict[tuple[str, str], dict[str, np.ndarray]]) -> None:
