@@ -282,6 +282,30 @@ def test_policy_comparison_from_csv_joins_parts_run_apart_and_refuses_a_conflict
     assert not (out / "results").exists()
 
 
+def test_mann_whitney_compares_two_per_seed_csvs_per_configuration_and_pooled(tmp_path):
+    """mann_whitney.py on the committed refill runs at 1,000 x 10 (session 28): the numbers RESULTS.md
+    quotes; columns an older CSV lacks are left out; a file that is not such a CSV exits naming it."""
+    results = EXPERIMENTS / "results"
+    refill, norefill = results / "policy_comparison_cpu1000_refill.csv", results / "policy_comparison_cpu1000_norefill.csv"
+    out = tmp_path / "refill.md"
+    proc = subprocess.run([sys.executable, "mann_whitney.py", str(refill), str(norefill), "--out", str(out)],
+                          cwd=EXPERIMENTS, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    rows = {tuple(cell.strip() for cell in line.split("|")[1:3]): line for line in out.read_text().splitlines()}
+    assert rows[("pooled", "recovery_steps")].endswith("| 7.7 ± 9.1 (4.5) | 17.9 ± 10.3 (16.5) | 0.003 |")
+    assert rows[("gradient_contextual-novelty", "recovery_steps")].endswith("| 0.027 |")
+    assert rows[("pooled", "coverage (%)")].startswith("| pooled | coverage (%) | 4.8 ± 0.9")
+    assert ("pooled", "exits_after_fallback") in rows and out.read_text() == proc.stdout
+    older = subprocess.run([sys.executable, "mann_whitney.py", str(results / "policy_comparison_cpu1000.csv"), str(norefill)],
+                           cwd=EXPERIMENTS, capture_output=True, text=True, timeout=300)
+    assert older.returncode == 0, older.stderr[-2000:]
+    assert "| pooled | fallbacks |" in older.stdout and "exits_after_fallback" not in older.stdout
+    wrong = subprocess.run([sys.executable, "mann_whitney.py", str(results / "table1_gpu8000.csv"), str(norefill)],
+                           cwd=EXPERIMENTS, capture_output=True, text=True, timeout=300)
+    assert wrong.returncode != 0 and "Traceback" not in wrong.stderr
+    assert "table1_gpu8000.csv is not a per-seed CSV of policy_comparison.py" in wrong.stderr
+
+
 def _workers(pid: int) -> list[int]:
     """The spawned pool workers among process ``pid``'s children (Linux /proc)."""
     children = Path(f"/proc/{pid}/task/{pid}/children")
