@@ -263,9 +263,10 @@ def run_arena(run_dir: Path) -> Any:
     return arenas.build_arena(config.arena, config.seed)
 
 
-def final(runs: Sequence[Path], key: str, budget: int) -> np.ndarray:
-    """(S,) the value of ``key`` in each run at evaluation ``budget``."""
-    return np.array([metrics(r, budget)[-1][key] for r in runs], dtype=float)
+def finals(runs: Sequence[Path], keys: Sequence[str], budget: int) -> dict[str, np.ndarray]:
+    """(S,) the value of each of ``keys`` in each run at evaluation ``budget``; each run's log read once."""
+    last = [metrics(r, budget)[-1] for r in runs]
+    return {k: np.array([row[k] for row in last], dtype=float) for k in keys}
 
 
 def exits_after_fallback(run_dir: Path, budget: int) -> int:

@@ -22,7 +22,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from common import CONFIGS, add_subset, arguments, curve, final, mean_std, median_band, run_grid, write_table  # noqa: E402
+from common import CONFIGS, add_subset, arguments, curve, finals, mean_std, median_band, run_grid, write_table  # noqa: E402
 
 EMITTERS = ("iso_line_dd", "cma_max_disagreement", "cma_min_disagreement", "cma_random_direction")
 PRIORITIES = {"novelty": (0.0, 1.0), "high_disagreement": (1.0, 0.0), "low_disagreement": (-1.0, 0.0)}  # (disagreement, novelty)
@@ -64,7 +64,7 @@ def main() -> None:
                 _, size = curve(dirs, "num_filled", args.budget)
                 # only steps that executed an imagined candidate carry a (positive) predicted disagreement
                 mean_dis = np.array([row[row > 0].mean() if np.any(row > 0) else 0.0 for row in dis])
-                rec = final(dirs, "recovery_steps", args.budget)
+                rec = finals(dirs, ["recovery_steps"], args.budget)["recovery_steps"]
                 cells = size[:, -1]
                 # safety per cell gained: an emitter whose archive stops growing is not safer for it
                 per_cell = 100.0 * rec / np.maximum(cells, 1.0)

@@ -23,7 +23,7 @@ import matplotlib
 matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 
-from common import CONFIGS, arguments, budget_line, curves_figure, exits_after_fallback, final, mean_std, run_grid, write_table  # noqa: E402
+from common import CONFIGS, arguments, budget_line, curves_figure, exits_after_fallback, finals, mean_std, run_grid, write_table  # noqa: E402
 
 VARIANTS = {  # run directory -> (label, overrides beside loop.algorithm=rf_qd)
     "rf_qd": ("safest", []),
@@ -48,7 +48,7 @@ def main() -> None:
         writer.writerow(["fallback", "seed", *KEYS, "exits_after_fallback"])
         for name, dirs in runs.items():
             fb = VARIANTS[name][0]
-            cols = {k: final(dirs, k, args.budget) for k in KEYS}
+            cols = finals(dirs, KEYS, args.budget)
             after = np.array([exits_after_fallback(d, args.budget) for d in dirs], dtype=float)
             for s in range(len(dirs)):
                 writer.writerow([fb, s, *(cols[k][s] for k in KEYS), after[s]])

@@ -29,7 +29,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 import numpy as np  # noqa: E402
-from common import CONFIGS, add_subset, arguments, exits_after_fallback, final, mean_std, run_grid, write_table  # noqa: E402
+from common import CONFIGS, add_subset, arguments, exits_after_fallback, finals, mean_std, run_grid, write_table  # noqa: E402
 
 CONSTRAINTS = ("minimal", "contextual", "gradient_minimal", "gradient_contextual", "soft")
 PRIORITIES = {  # (safety, disagreement, novelty) weights
@@ -70,7 +70,7 @@ def main() -> None:
 
 def _values(runs: list[Path], budget: int) -> dict[str, np.ndarray]:
     """The (seeds,) value of every key of ``KEYS`` and ``LATER_KEYS`` in ``runs`` at evaluation ``budget``."""
-    values = {k: final(runs, k, budget) for k in (*KEYS, *LATER_KEYS) if k != "exits_after_fallback"}
+    values = finals(runs, [k for k in (*KEYS, *LATER_KEYS) if k != "exits_after_fallback"], budget)
     values["exits_after_fallback"] = np.array([exits_after_fallback(r, budget) for r in runs], dtype=float)
     return values
 

@@ -20,7 +20,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from common import CONFIGS, arguments, final, logged, mean_std, metrics, run_arena, run_grid, write_table  # noqa: E402
+from common import CONFIGS, arguments, finals, logged, mean_std, metrics, run_arena, run_grid, write_table  # noqa: E402
 
 from rfqd_jax.plots import draw_trajectory  # noqa: E402
 
@@ -41,7 +41,7 @@ def main() -> None:
             means, stds = [], []
             for n in COLUMNS:
                 dirs = runs[f"{alg}-{n}"]
-                qd, cov, col, res = (final(dirs, k, args.budget) for k in ("qd_score", "coverage", "collisions", "resets"))
+                qd, cov, col, res = finals(dirs, ("qd_score", "coverage", "collisions", "resets"), args.budget).values()
                 for s in range(len(dirs)):
                     writer.writerow([alg, n, s, qd[s], cov[s], col[s], res[s]])
                 lines.append(f"| {label} | {n} | {mean_std(qd)} | {mean_std(100 * cov)} | {mean_std(col)} | {mean_std(res)} |")

@@ -17,7 +17,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from common import CONFIGS, arguments, budget_line, curves_figure, final, mean_std, metrics, run_arena, run_grid, write_table  # noqa: E402
+from common import CONFIGS, arguments, budget_line, curves_figure, finals, mean_std, metrics, run_arena, run_grid, write_table  # noqa: E402
 
 from rfqd_jax.plots import draw_trajectory  # noqa: E402
 
@@ -42,7 +42,7 @@ def main() -> None:
         writer = csv.writer(fh)
         writer.writerow(["variant", "seed", "resets", "steps_outside", "recovery_steps", "qd_score", "coverage"])
         for alg, dirs in runs.items():
-            cols = {k: final(dirs, k, args.budget) for k in ("resets", "steps_outside", "recovery_steps", "qd_score", "coverage")}
+            cols = finals(dirs, ("resets", "steps_outside", "recovery_steps", "qd_score", "coverage"), args.budget)
             for s in range(len(dirs)):
                 writer.writerow([alg, s] + [cols[k][s] for k in cols])
             rec = mean_std(cols["recovery_steps"]) if alg == "rf_qd" else "n/a"

@@ -444,11 +444,12 @@ def test_boundary_time_counts_the_window_after_a_given_evaluation(monkeypatch):
 def test_tables_read_a_longer_run_at_the_budget(monkeypatch, tmp_path):
     """A run reused from a sweep of a larger budget is read up to the budget, not to its end."""
     monkeypatch.syspath_prepend(str(EXPERIMENTS))
-    from common import curve, final, logged
+    from common import curve, finals, logged
 
-    (tmp_path / "metrics.csv").write_text("evaluation,resets\n" + "".join(f"{e},{e * 2}\n" for e in range(1, 13)))
+    (tmp_path / "metrics.csv").write_text("evaluation,resets,qd_score\n" + "".join(f"{e},{e * 2},{e / 4}\n" for e in range(1, 13)))
     assert logged(tmp_path) == 12 and logged(tmp_path / "none") == 0
-    assert final([tmp_path], "resets", 10).tolist() == [20.0]
+    got = finals([tmp_path, tmp_path], ("qd_score", "resets"), 10)
+    assert list(got) == ["qd_score", "resets"] and got["resets"].tolist() == [20.0, 20.0] and got["qd_score"].tolist() == [2.5, 2.5]
     ev, values = curve([tmp_path, tmp_path], "resets", 4)
     assert ev.tolist() == [1, 2, 3, 4] and values.shape == (2, 4)
 
