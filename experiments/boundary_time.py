@@ -10,7 +10,10 @@ mean ± std over the seeds:
    before it ended, unless that one was reset): whether a robot ends nearer the boundary
    because its gaits travel farther or because they head outward more often;
 3. the recovery behaviours, fallbacks (selections that no candidate passed) and steps outside
-   in the window.
+   in the window;
+4. of the fallbacks: how many began within ``--margin`` m of the boundary, how many of those
+   ended outside, and how far a fallback moved the robot (m): whether fallbacks end outside more
+   often because they begin nearer the boundary or because they travel farther.
 
 It tests a reading of a table: an emitter that fills more of the archive may walk its robot
 nearer the boundary, where it needs more recovery steps.
@@ -31,7 +34,17 @@ import numpy as np
 
 from common import RESULTS, mean_std, metrics_to_budget, seed_of, seed_runs, write_table
 
-COLUMNS = ["near_boundary_pct", "travel_m", "toward_boundary_pct", "recovery_steps", "fallbacks", "steps_outside"]
+COLUMNS = [
+    "near_boundary_pct",
+    "travel_m",
+    "toward_boundary_pct",
+    "recovery_steps",
+    "fallbacks",
+    "steps_outside",
+    "near_fallbacks",
+    "near_fallbacks_outside",
+    "fallback_travel_m",
+]
 
 
 def window_stats(rows: list[dict[str, Any]], after: int, margin: float) -> dict[str, float]:
@@ -44,17 +57,28 @@ def window_stats(rows: list[dict[str, Any]], after: int, margin: float) -> dict[
     def gained(key: str) -> float:
         return float(inside[-1][key] - (before[-1][key] if before else 0))
 
+    def moved(r: dict[str, Any]) -> float:
+        return float(np.hypot(r["x"] - r["start_x"], r["y"] - r["start_y"]))
+
+    def began_near(prev: dict[str, Any] | None) -> bool:
+        return prev is not None and not prev["reset"] and prev["end_distance"] <= margin
+
     near = np.array([r["end_distance"] for r in inside]) <= margin
-    selected = [(prev, r) for prev, r in zip([None, *rows], rows) if r["evaluation"] > after and r["mode"] != "recovery"]
-    travel = [np.hypot(r["x"] - r["start_x"], r["y"] - r["start_y"]) for _, r in selected]
+    steps = [(prev, r) for prev, r in zip([None, *rows], rows) if r["evaluation"] > after]
+    selected = [(prev, r) for prev, r in steps if r["mode"] != "recovery"]
     toward = [r["end_distance"] < prev["end_distance"] for prev, r in selected if prev is not None and not prev["reset"]]
+    fell_back = [(prev, r) for prev, r in steps if r["fallbacks"] > (prev["fallbacks"] if prev else 0)]
+    near_fallbacks = [r for prev, r in fell_back if began_near(prev)]
     return {
         "near_boundary_pct": 100.0 * float(near.mean()),
-        "travel_m": float(np.mean(travel)) if travel else float("nan"),
+        "travel_m": float(np.mean([moved(r) for _, r in selected])) if selected else float("nan"),
         "toward_boundary_pct": 100.0 * float(np.mean(toward)) if toward else float("nan"),
         "recovery_steps": float(sum(r["mode"] == "recovery" for r in inside)),
         "fallbacks": gained("fallbacks"),
         "steps_outside": gained("steps_outside"),
+        "near_fallbacks": float(len(near_fallbacks)),
+        "near_fallbacks_outside": float(sum(r["end_distance"] <= 0.0 for r in near_fallbacks)),
+        "fallback_travel_m": float(np.mean([moved(r) for _, r in fell_back])) if fell_back else float("nan"),
     }
 
 
@@ -74,8 +98,9 @@ def main() -> None:
         f"Evaluations {args.after + 1:,}-{args.budget:,} of {args.sweep.name}, mean ± std over the seeds; "
         f"near the boundary: ending at most {args.margin} m inside it or outside",
         "",
-        "| variant | seeds | near the boundary (%) | travel per selected behaviour (m) | selected behaviours toward the boundary (%) | recovery steps | fallbacks | steps outside |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| variant | seeds | near the boundary (%) | travel per selected behaviour (m) | selected behaviours toward the boundary (%) | recovery steps | fallbacks | steps outside "
+        "| fallbacks begun near the boundary | of those, ended outside | travel per fallback (m) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     args.results.mkdir(parents=True, exist_ok=True)
     with open(args.results / f"boundary_time{args.tag}.csv", "w", newline="") as fh:
@@ -89,7 +114,7 @@ def main() -> None:
                 stats.append([window_stats(rows, args.after, args.margin)[k] for k in COLUMNS])
                 writer.writerow([variant, seed_of(d), *(f"{x:.2f}" for x in stats[-1])])
             table = np.array(stats)
-            lines.append(f"| {variant} | {len(dirs)} | " + " | ".join(mean_std(table[:, i], 2 if k == "travel_m" else 1) for i, k in enumerate(COLUMNS)) + " |")
+            lines.append(f"| {variant} | {len(dirs)} | " + " | ".join(mean_std(table[:, i], 2 if k.endswith("travel_m") else 1) for i, k in enumerate(COLUMNS)) + " |")
     write_table(args, "boundary_time", lines)
 
 

@@ -419,6 +419,8 @@ def test_rooms_collisions_split_by_window_and_mode_and_measure_recovery_starts(m
 
 
 def test_boundary_time_counts_the_window_after_a_given_evaluation(monkeypatch):
+    import numpy as np
+
     monkeypatch.syspath_prepend(str(EXPERIMENTS))
     from boundary_time import window_stats
 
@@ -430,13 +432,20 @@ def test_boundary_time_counts_the_window_after_a_given_evaluation(monkeypatch):
         for e, m, d, f, o, (dx, dy), z in zip(range(1, 6), modes, [0.1, -0.2, 1.0, 0.5, 0.9], [0, 1, 1, 3, 3], [0, 1, 1, 1, 1], travel, resets)
     ]
     # 0.5 m counts as near; counters differenced; recovery moves (the 5 m one) not in the travel;
-    # toward the boundary: 2 (0.1 -> -0.2) and 4 (1.0 -> 0.5) yes, 5 not counted (4 was reset)
+    # toward the boundary: 2 (0.1 -> -0.2) and 4 (1.0 -> 0.5) yes, 5 not counted (4 was reset);
+    # fallbacks at 2 (begun 0.1 m inside, ended outside, moved 0.5 m) and 4 (begun 1.0 m inside, 0.2 m)
+    fallbacks_after_two = {"near_fallbacks": 0.0, "near_fallbacks_outside": 0.0, "fallback_travel_m": 0.2}
     after_two = {"near_boundary_pct": 100 / 3, "travel_m": 0.4, "toward_boundary_pct": 100.0, "recovery_steps": 1.0, "fallbacks": 2.0, "steps_outside": 0.0}
-    assert window_stats(rows, 2, 0.5) == pytest.approx(after_two)
+    assert window_stats(rows, 2, 0.5) == pytest.approx(after_two | fallbacks_after_two)
+    fallbacks_every = {"near_fallbacks": 1.0, "near_fallbacks_outside": 1.0, "fallback_travel_m": 0.35}
     every = {"near_boundary_pct": 60.0, "travel_m": 0.35, "toward_boundary_pct": 100.0, "recovery_steps": 1.0, "fallbacks": 3.0, "steps_outside": 1.0}
-    assert window_stats(rows, 0, 0.5) == pytest.approx(every)
+    assert window_stats(rows, 0, 0.5) == pytest.approx(every | fallbacks_every)
+    assert np.isnan(window_stats(rows, 4, 0.5)["fallback_travel_m"])  # no fallback in the window
+    rows[4]["fallbacks"] = 4  # 5 falls back where 4 ended, 0.5 m inside, but 4 was reset: not near
+    assert window_stats(rows, 0, 0.5)["near_fallbacks"] == 1.0
     rows[4]["reset"], rows[3]["reset"] = False, False  # now 5 counts: 0.5 -> 0.9 is away from it
     assert window_stats(rows, 0, 0.5)["toward_boundary_pct"] == pytest.approx(200 / 3)
+    assert window_stats(rows, 0, 0.5)["near_fallbacks"] == 2.0 and window_stats(rows, 0, 0.5)["near_fallbacks_outside"] == 1.0
     with pytest.raises(ValueError, match="after 5"):
         window_stats(rows, 5, 0.5)
 
