@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from common import RESULTS, mean_std, metrics_to_budget, seed_of, seed_runs, write_table
+from common import RESULTS, fallback_steps, mean_std, metrics_to_budget, seed_of, seed_runs, write_table
 
 COLUMNS = [
     "near_boundary_pct",
@@ -64,10 +64,10 @@ def window_stats(rows: list[dict[str, Any]], after: int, margin: float) -> dict[
         return prev is not None and not prev["reset"] and prev["end_distance"] <= margin
 
     near = np.array([r["end_distance"] for r in inside]) <= margin
-    steps = [(prev, r) for prev, r in zip([None, *rows], rows) if r["evaluation"] > after]
-    selected = [(prev, r) for prev, r in steps if r["mode"] != "recovery"]
+    steps = [(prev, r, fb) for prev, r, fb in zip([None, *rows], rows, fallback_steps(rows)) if r["evaluation"] > after]
+    selected = [(prev, r) for prev, r, _ in steps if r["mode"] != "recovery"]
     toward = [r["end_distance"] < prev["end_distance"] for prev, r in selected if prev is not None and not prev["reset"]]
-    fell_back = [(prev, r) for prev, r in steps if r["fallbacks"] > (prev["fallbacks"] if prev else 0)]
+    fell_back = [(prev, r) for prev, r, fb in steps if fb]
     near_fallbacks = [r for prev, r in fell_back if began_near(prev)]
     return {
         "near_boundary_pct": 100.0 * float(near.mean()),

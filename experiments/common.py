@@ -269,12 +269,16 @@ def finals(runs: Sequence[Path], keys: Sequence[str], budget: int) -> dict[str, 
     return {k: np.array([row[k] for row in last], dtype=float) for k in keys}
 
 
+def fallback_steps(rows: Sequence[dict[str, Any]]) -> np.ndarray:
+    """(len(rows),) bool: the logged steps that were fallback selections (the cumulative ``fallbacks`` count rose)."""
+    return np.diff(np.array([0] + [row["fallbacks"] for row in rows])) > 0
+
+
 def exits_after_fallback(run_dir: Path, budget: int) -> int:
     """How many of the run's steps up to ``budget`` that ended outside the safe region were fallback selections."""
     rows = metrics(run_dir, budget)
-    fallbacks = np.array([0] + [row["fallbacks"] for row in rows])
     outside = np.array([row["end_distance"] <= 0.0 for row in rows])
-    return int(np.sum(outside & (np.diff(fallbacks) > 0)))
+    return int(np.sum(outside & fallback_steps(rows)))
 
 
 def curve(runs: Sequence[Path], key: str, budget: int) -> tuple[np.ndarray, np.ndarray]:
