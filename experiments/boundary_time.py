@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from common import RESULTS, fallback_steps, mean_std, metrics_to_budget, seed_of, seed_runs, write_table
+from common import RESULTS, began_near, fallback_steps, mean_std, metrics_to_budget, seed_of, seed_runs, travel, write_table
 
 COLUMNS = [
     "near_boundary_pct",
@@ -57,28 +57,22 @@ def window_stats(rows: list[dict[str, Any]], after: int, margin: float) -> dict[
     def gained(key: str) -> float:
         return float(inside[-1][key] - (before[-1][key] if before else 0))
 
-    def moved(r: dict[str, Any]) -> float:
-        return float(np.hypot(r["x"] - r["start_x"], r["y"] - r["start_y"]))
-
-    def began_near(prev: dict[str, Any] | None) -> bool:
-        return prev is not None and not prev["reset"] and prev["end_distance"] <= margin
-
     near = np.array([r["end_distance"] for r in inside]) <= margin
     steps = [(prev, r, fb) for prev, r, fb in zip([None, *rows], rows, fallback_steps(rows)) if r["evaluation"] > after]
     selected = [(prev, r) for prev, r, _ in steps if r["mode"] != "recovery"]
     toward = [r["end_distance"] < prev["end_distance"] for prev, r in selected if prev is not None and not prev["reset"]]
     fell_back = [(prev, r) for prev, r, fb in steps if fb]
-    near_fallbacks = [r for prev, r in fell_back if began_near(prev)]
+    near_fallbacks = [r for prev, r in fell_back if began_near(prev, margin)]
     return {
         "near_boundary_pct": 100.0 * float(near.mean()),
-        "travel_m": float(np.mean([moved(r) for _, r in selected])) if selected else float("nan"),
+        "travel_m": float(np.mean([travel(r) for _, r in selected])) if selected else float("nan"),
         "toward_boundary_pct": 100.0 * float(np.mean(toward)) if toward else float("nan"),
         "recovery_steps": float(sum(r["mode"] == "recovery" for r in inside)),
         "fallbacks": gained("fallbacks"),
         "steps_outside": gained("steps_outside"),
         "near_fallbacks": float(len(near_fallbacks)),
         "near_fallbacks_outside": float(sum(r["end_distance"] <= 0.0 for r in near_fallbacks)),
-        "fallback_travel_m": float(np.mean([moved(r) for _, r in fell_back])) if fell_back else float("nan"),
+        "fallback_travel_m": float(np.mean([travel(r) for _, r in fell_back])) if fell_back else float("nan"),
     }
 
 

@@ -274,6 +274,16 @@ def fallback_steps(rows: Sequence[dict[str, Any]]) -> np.ndarray:
     return np.diff(np.array([0] + [row["fallbacks"] for row in rows])) > 0
 
 
+def travel(row: dict[str, Any]) -> float:
+    """How far the logged behaviour moved the robot (m), start to end in the plane."""
+    return float(np.hypot(row["x"] - row["start_x"], row["y"] - row["start_y"]))
+
+
+def began_near(prev: dict[str, Any] | None, margin: float) -> bool:
+    """Whether a behaviour began within ``margin`` m of the boundary: where ``prev``, the one before it, ended, unless that was reset."""
+    return prev is not None and not prev["reset"] and prev["end_distance"] <= margin
+
+
 def exits_after_fallback(run_dir: Path, budget: int) -> int:
     """How many of the run's steps up to ``budget`` that ended outside the safe region were fallback selections."""
     rows = metrics(run_dir, budget)

@@ -450,6 +450,61 @@ def test_boundary_time_counts_the_window_after_a_given_evaluation(monkeypatch):
         window_stats(rows, 5, 0.5)
 
 
+def test_fallback_depletion_groups_fallbacks_by_selections_since_the_buffers_refill(monkeypatch):
+    import numpy as np
+
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    from fallback_depletion import group_names, group_stats, selections_since_refill
+
+    # 2 and 6 refill; 3, 5, 6 fall back from the buffer, 7 falls back to a recovery move (mode
+    # recovery, counter rises) and 4 is a recovery move (takes nothing out of the buffer)
+    modes = ["random", "candidate", "candidate", "recovery", "candidate", "candidate", "recovery"]
+    travel = [(0.0, 0.0), (0.1, 0.0), (0.3, 0.4), (1.0, 0.0), (0.0, 0.2), (0.6, 0.8), (0.0, 0.3)]
+    rows = [
+        {"evaluation": e, "mode": m, "refills": r, "fallbacks": f, "end_distance": d, "reset": z, "x": dx, "y": dy, "start_x": 0.0, "start_y": 0.0}
+        for e, m, r, f, d, z, (dx, dy) in zip(
+            range(1, 8), modes, [0, 1, 1, 1, 1, 2, 2], [0, 0, 1, 1, 2, 3, 4],
+            [0.9, 0.3, -0.1, 1.0, 0.4, 0.2, 0.6], [False, False, False, False, True, False, False], travel,
+        )
+    ]
+    assert selections_since_refill(rows).tolist() == [0, 0, 1, 2, 2, 0, 1]
+    assert group_names([0, 1, 2]) == ["0", "1", "2+"] and group_names([0, 5, 10]) == ["0-4", "5-9", "10+"]
+    # group 0: 2 and 6 (6 fell back, begun where 5 ended 0.4 m inside, but 5 was reset: not near);
+    # group 1: 3 (begun 0.3 m inside, ended outside) and 7 (begun 0.2 m inside, ended inside); 2+: 5
+    zero, one, two = group_stats(rows, 0, 0.5, [0, 1, 2])
+    assert zero == pytest.approx({"selections": 2, "fallbacks": 1, "near_fallbacks": 0, "near_fallbacks_outside": 0, "fallback_travel_m": 1.0})
+    assert one == pytest.approx({"selections": 2, "fallbacks": 2, "near_fallbacks": 2, "near_fallbacks_outside": 1, "fallback_travel_m": 0.4})
+    assert two == pytest.approx({"selections": 1, "fallbacks": 1, "near_fallbacks": 0, "near_fallbacks_outside": 0, "fallback_travel_m": 0.2})
+    after_three = group_stats(rows, 3, 0.5, [0, 1, 2])
+    assert [s["selections"] for s in after_three] == [1, 1, 1] and after_three[1]["near_fallbacks_outside"] == 0
+    assert np.isnan(group_stats(rows, 6, 0.5, [0, 1, 2])[0]["fallback_travel_m"])  # no fallback there
+
+
+def test_fallback_depletion_accounts_for_every_selection_and_fallback_of_real_runs(per_seed_sweep, monkeypatch):
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    from common import fallback_steps, metrics
+    from fallback_depletion import group_stats
+
+    runs = per_seed_sweep / "runs" / "table1_t"
+
+    def depletion(*edges: str) -> subprocess.CompletedProcess:
+        cmd = [sys.executable, "fallback_depletion.py", str(runs), "--budget", "10", "--edges", *edges, "--results", str(per_seed_sweep / "results"), "--tag", "_t"]
+        return subprocess.run(cmd, cwd=EXPERIMENTS, capture_output=True, text=True, timeout=300)
+
+    proc = depletion("0", "2")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    table = (per_seed_sweep / "results" / "fallback_depletion_t.md").read_text()
+    assert all(f"| {v} | 2 | {g} |" in table for v in ("da_qd", "rf_qd", "vanilla_qd") for g in ("0-1", "2+"))
+    for log in sorted(runs.rglob("metrics.csv")):
+        rows = metrics(log.parent, 10)
+        stats = group_stats(rows, 0, 0.5, [0, 2])  # the groups split every selection and every fallback
+        assert sum(s["fallbacks"] for s in stats) == rows[-1]["fallbacks"]
+        selected = [r["mode"] == "candidate" or fb for r, fb in zip(rows, fallback_steps(rows))]
+        assert sum(s["selections"] for s in stats) == sum(selected)
+    bad = depletion("1", "3")
+    assert bad.returncode == 2 and "rise strictly from 0" in bad.stderr
+
+
 def test_tables_read_a_longer_run_at_the_budget(monkeypatch, tmp_path):
     """A run reused from a sweep of a larger budget is read up to the budget, not to its end."""
     monkeypatch.syspath_prepend(str(EXPERIMENTS))

@@ -1,0 +1,135 @@
+"""Fallbacks by how far their candidate buffer was spent: does the paper's fallback fail as the buffer empties?
+
+When no candidate passes the safety constraint the policy falls back to the candidate predicted
+safest. It can only pick from what is left in the buffer: right after a refill, every new gait
+that imagination produced; many selections later, the few that were never chosen. This script
+groups a sweep's fallbacks (``<sweep>/<variant>/seed<s>/``, over evaluations ``(--after,
+--budget]``) by how many selections had drawn from their buffer since its last refill
+(``--edges``), and reports per variant and group, pooled over the seeds:
+
+1. the selections made at that depletion and the share of them that fell back;
+2. the fallbacks begun within ``--margin`` m of the boundary, and the share of those that ended
+   outside (where a fallback is most needed and fails);
+3. how far a fallback moved the robot (m).
+
+The log does not hold the buffer's size, and refills fill it to different sizes, so the count
+of selections since the refill is the measure of how spent it is. With
+``selection.refill_on_fallback`` every fallback comes right after a refill (group 0).
+
+    python experiments/fallback_depletion.py runs/experiments/policy_comparison_cpu10000 --budget 10000 --tag _cpu10000
+
+Writes ``results/fallback_depletion{tag}.md`` and ``.csv`` (one row per variant x seed x group).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from common import RESULTS, began_near, fallback_steps, metrics_to_budget, seed_of, seed_runs, travel, write_table
+
+COLUMNS = ["selections", "fallbacks", "near_fallbacks", "near_fallbacks_outside", "fallback_travel_m"]
+
+
+def selections_since_refill(rows: Sequence[dict[str, Any]]) -> np.ndarray:
+    """(len(rows),) int: how many selections had drawn from the buffer a step chose from since its last refill.
+
+    A step whose ``refills`` count rose chose from a fresh buffer (0). Candidate steps, fallbacks
+    among them, take their choice out of the buffer; a fallback to a recovery move, a random
+    initialisation or a variation step leaves it as it was.
+    """
+    since = np.zeros(len(rows), dtype=int)
+    refills, count = 0, 0
+    for i, row in enumerate(rows):
+        if row["refills"] > refills:
+            refills, count = row["refills"], 0
+        since[i] = count
+        count += row["mode"] == "candidate"
+    return since
+
+
+def group_stats(rows: Sequence[dict[str, Any]], after: int, margin: float, edges: Sequence[int]) -> list[dict[str, float]]:
+    """Per group ``[edges[g], edges[g + 1])`` of :func:`selections_since_refill` (the last one open), the
+    ``COLUMNS`` over the steps after evaluation ``after``: counts, and the mean travel of the fallbacks (NaN if none)."""
+    since = selections_since_refill(rows)
+    fell = fallback_steps(rows)
+    group = np.searchsorted(np.asarray(edges), since, side="right") - 1
+    stats = [{k: 0.0 for k in COLUMNS} for _ in edges]
+    moved: list[list[float]] = [[] for _ in edges]
+    for prev, row, g, fb in zip([None, *rows], rows, group, fell):
+        if row["evaluation"] <= after or not (fb or row["mode"] == "candidate"):
+            continue
+        stats[g]["selections"] += 1
+        if fb:
+            stats[g]["fallbacks"] += 1
+            moved[g].append(travel(row))
+            if began_near(prev, margin):
+                stats[g]["near_fallbacks"] += 1
+                stats[g]["near_fallbacks_outside"] += row["end_distance"] <= 0.0
+    for s, m in zip(stats, moved):
+        s["fallback_travel_m"] = float(np.mean(m)) if m else float("nan")
+    return stats
+
+
+def _share(part: float, whole: float) -> str:
+    """``part`` as a percentage of ``whole``; ``n/a`` where ``whole`` is 0."""
+    return f"{100.0 * part / whole:.1f}" if whole else "n/a"
+
+
+def group_names(edges: Sequence[int]) -> list[str]:
+    """``0``, ``1-4``, ..., ``40+``: the groups of ``edges`` as the table names them."""
+    names = [f"{lo}" if hi == lo + 1 else f"{lo}-{hi - 1}" for lo, hi in zip(edges, edges[1:])]
+    return [*names, f"{edges[-1]}+"]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("sweep", type=Path, help="a sweep's run directory (holds <variant>/seed<s>/)")
+    parser.add_argument("--budget", type=int, required=True, help="the window's last evaluation")
+    parser.add_argument("--after", type=int, default=0, help="the window starts after this evaluation")
+    parser.add_argument("--margin", type=float, default=0.5, help="'near the boundary': begun at most this far inside it (m)")
+    parser.add_argument("--edges", type=int, nargs="+", default=[0, 1, 5, 10, 20, 40], help="first selection count of each group, rising from 0")
+    parser.add_argument("--tag", default="", help="suffix of the result files")
+    parser.add_argument("--results", type=Path, default=RESULTS, help="where the tables go")
+    args = parser.parse_args()
+    if args.edges[0] != 0 or any(b <= a for a, b in zip(args.edges, args.edges[1:])):
+        parser.error(f"--edges must rise strictly from 0, got {args.edges}")
+    variants = sorted({p.parent.parent.name for p in args.sweep.glob("*/seed*/metrics.csv")})
+    if not variants:
+        raise SystemExit(f"no runs under {args.sweep} (expected <variant>/seed<s>/metrics.csv)")
+    names = group_names(args.edges)
+    lines = [
+        f"Evaluations {args.after + 1:,}-{args.budget:,} of {args.sweep.name}, pooled over the seeds; "
+        f"near the boundary: begun at most {args.margin} m inside it",
+        "",
+        "| variant | seeds | selections since the buffer's refill | selections | of those, fell back (%) "
+        "| fallbacks begun near the boundary | of those, ended outside (%) | travel per fallback (m) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    args.results.mkdir(parents=True, exist_ok=True)
+    with open(args.results / f"fallback_depletion{args.tag}.csv", "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["variant", "seed", "since_refill", *COLUMNS])
+        for variant in variants:
+            dirs = seed_runs(args.sweep / variant)
+            per_seed = [group_stats(metrics_to_budget(d, args.budget), args.after, args.margin, args.edges) for d in dirs]
+            for d, stats in zip(dirs, per_seed):
+                for name, s in zip(names, stats):
+                    writer.writerow([variant, seed_of(d), name, *(f"{s[k]:.3f}" if k.endswith("_m") else int(s[k]) for k in COLUMNS)])
+            for g, name in enumerate(names):
+                total = {k: sum(stats[g][k] for stats in per_seed) for k in COLUMNS[:-1]}
+                distance = sum(stats[g]["fallback_travel_m"] * stats[g]["fallbacks"] for stats in per_seed if stats[g]["fallbacks"])
+                mean_travel = f"{distance / total['fallbacks']:.2f}" if total["fallbacks"] else "n/a"
+                lines.append(
+                    f"| {variant} | {len(dirs)} | {name} | {int(total['selections']):,} | {_share(total['fallbacks'], total['selections'])} "
+                    f"| {int(total['near_fallbacks']):,} | {_share(total['near_fallbacks_outside'], total['near_fallbacks'])} | {mean_travel} |"
+                )
+    write_table(args, "fallback_depletion", lines)
+
+
+if __name__ == "__main__":
+    main()
