@@ -14,7 +14,8 @@ groups a sweep's fallbacks (``<sweep>/<variant>/seed<s>/``, over evaluations ``(
 
 The log does not hold the buffer's size, and refills fill it to different sizes, so the count
 of selections since the refill is the measure of how spent it is. With
-``selection.refill_on_fallback`` every fallback comes right after a refill (group 0).
+``selection.refill_on_fallback`` every fallback comes right after a refill (group 0); where
+that refill found nothing new the old buffer stays, and is counted from 0 here all the same.
 
     python experiments/fallback_depletion.py runs/experiments/policy_comparison_cpu10000 --budget 10000 --tag _cpu10000
 
