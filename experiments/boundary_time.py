@@ -25,14 +25,12 @@ Writes ``results/boundary_time{tag}.md`` and ``.csv`` (one row per variant x see
 
 from __future__ import annotations
 
-import argparse
 import csv
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from common import RESULTS, began_near, fallback_steps, mean_std, metrics_to_budget, seed_of, seed_runs, travel, write_table
+from common import began_near, fallback_steps, mean_std, metrics_to_budget, seed_of, seed_runs, sweep_variants, travel, window_parser, write_table
 
 COLUMNS = [
     "near_boundary_pct",
@@ -77,17 +75,9 @@ def window_stats(rows: list[dict[str, Any]], after: int, margin: float) -> dict[
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("sweep", type=Path, help="a sweep's run directory (holds <variant>/seed<s>/)")
-    parser.add_argument("--budget", type=int, required=True, help="the window's last evaluation")
-    parser.add_argument("--after", type=int, default=0, help="the window starts after this evaluation")
-    parser.add_argument("--margin", type=float, default=0.5, help="'near the boundary': ending at most this far inside it (m)")
-    parser.add_argument("--tag", default="", help="suffix of the result files")
-    parser.add_argument("--results", type=Path, default=RESULTS, help="where the tables go")
+    parser = window_parser(__doc__.split("\n\n")[0], "ending")
     args = parser.parse_args()
-    variants = sorted({p.parent.parent.name for p in args.sweep.glob("*/seed*/metrics.csv")})
-    if not variants:
-        raise SystemExit(f"no runs under {args.sweep} (expected <variant>/seed<s>/metrics.csv)")
+    variants = sweep_variants(args.sweep)
     lines = [
         f"Evaluations {args.after + 1:,}-{args.budget:,} of {args.sweep.name}, mean ± std over the seeds; "
         f"near the boundary: ending at most {args.margin} m inside it or outside",

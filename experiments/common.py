@@ -224,6 +224,27 @@ def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namesp
     return dirs
 
 
+def window_parser(description: str, near: str) -> argparse.ArgumentParser:
+    """The arguments of a script that reads a finished sweep over a window of evaluations:
+    the sweep, ``--budget``, ``--after``, ``--margin`` (``near`` says what it measures), ``--tag``, ``--results``."""
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("sweep", type=Path, help="a sweep's run directory (holds <variant>/seed<s>/)")
+    parser.add_argument("--budget", type=int, required=True, help="the window's last evaluation")
+    parser.add_argument("--after", type=int, default=0, help="the window starts after this evaluation")
+    parser.add_argument("--margin", type=float, default=0.5, help=f"'near the boundary': {near} at most this far inside it (m)")
+    parser.add_argument("--tag", default="", help="suffix of the result files")
+    parser.add_argument("--results", type=Path, default=RESULTS, help="where the tables go")
+    return parser
+
+
+def sweep_variants(sweep: Path) -> list[str]:
+    """The variants of a sweep that have runs (``<sweep>/<variant>/seed<s>/metrics.csv``), sorted; exits if there are none."""
+    variants = sorted({p.parent.parent.name for p in sweep.glob("*/seed*/metrics.csv")})
+    if not variants:
+        raise SystemExit(f"no runs under {sweep} (expected <variant>/seed<s>/metrics.csv)")
+    return variants
+
+
 def metrics(run_dir: Path, budget: int) -> list[dict[str, Any]]:
     """The metrics rows of one run up to evaluation ``budget``.
 

@@ -24,14 +24,12 @@ Writes ``results/fallback_depletion{tag}.md`` and ``.csv`` (one row per variant 
 
 from __future__ import annotations
 
-import argparse
 import csv
-from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
-from common import RESULTS, began_near, fallback_steps, metrics_to_budget, seed_of, seed_runs, travel, write_table
+from common import began_near, fallback_steps, metrics_to_budget, seed_of, seed_runs, sweep_variants, travel, window_parser, write_table
 
 COLUMNS = ["selections", "fallbacks", "near_fallbacks", "near_fallbacks_outside", "fallback_travel_m"]
 
@@ -88,20 +86,12 @@ def group_names(edges: Sequence[int]) -> list[str]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("sweep", type=Path, help="a sweep's run directory (holds <variant>/seed<s>/)")
-    parser.add_argument("--budget", type=int, required=True, help="the window's last evaluation")
-    parser.add_argument("--after", type=int, default=0, help="the window starts after this evaluation")
-    parser.add_argument("--margin", type=float, default=0.5, help="'near the boundary': begun at most this far inside it (m)")
+    parser = window_parser(__doc__.split("\n\n")[0], "begun")
     parser.add_argument("--edges", type=int, nargs="+", default=[0, 1, 5, 10, 20, 40], help="first selection count of each group, rising from 0")
-    parser.add_argument("--tag", default="", help="suffix of the result files")
-    parser.add_argument("--results", type=Path, default=RESULTS, help="where the tables go")
     args = parser.parse_args()
     if args.edges[0] != 0 or any(b <= a for a, b in zip(args.edges, args.edges[1:])):
         parser.error(f"--edges must rise strictly from 0, got {args.edges}")
-    variants = sorted({p.parent.parent.name for p in args.sweep.glob("*/seed*/metrics.csv")})
-    if not variants:
-        raise SystemExit(f"no runs under {args.sweep} (expected <variant>/seed<s>/metrics.csv)")
+    variants = sweep_variants(args.sweep)
     names = group_names(args.edges)
     lines = [
         f"Evaluations {args.after + 1:,}-{args.budget:,} of {args.sweep.name}, pooled over the seeds; "
