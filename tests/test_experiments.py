@@ -505,6 +505,21 @@ def test_fallback_depletion_accounts_for_every_selection_and_fallback_of_real_ru
     assert bad.returncode == 2 and "rise strictly from 0" in bad.stderr
 
 
+def test_falls_are_invalid_steps_without_a_collision_or_a_nan_and_the_longest_stretch_is_found(monkeypatch):
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    from falls import fall_stats, fell
+
+    # 2 collided, 3 went NaN (the count rises), 4-5 and 7-9 fell; 8 and 9 ended outside
+    valid = [True, False, False, False, False, True, False, False, False, True]
+    rows = [
+        {"evaluation": e, "valid": v, "collided": e == 2, "discarded_nan": int(e >= 3), "end_distance": -0.4 if e in (8, 9) else 1.0}
+        for e, v in zip(range(1, 11), valid)
+    ]
+    assert fell(rows).tolist() == [False, False, False, True, True, False, True, True, True, False]
+    assert fall_stats(rows) == {"falls": 5.0, "longest_stretch": 3.0, "stretch_from": 7.0, "stretch_steps_outside": 2.0}
+    assert fall_stats(rows[:3]) == {"falls": 0.0, "longest_stretch": 0.0, "stretch_from": 0.0, "stretch_steps_outside": 0.0}
+
+
 def test_tables_read_a_longer_run_at_the_budget(monkeypatch, tmp_path):
     """A run reused from a sweep of a larger budget is read up to the budget, not to its end."""
     monkeypatch.syspath_prepend(str(EXPERIMENTS))

@@ -1,0 +1,87 @@
+"""Which runs' robots fell and stayed down: the longest stretch of fallen behaviours in each run.
+
+A behaviour is invalid when the robot collided, a state went NaN or it fell (the torso below
+``world.torso_min_height`` or turned over); the log keeps ``valid`` and ``collided``, and the
+``discarded_nan`` count rises on a NaN. So a step that is invalid with neither is a fall. The
+loop neither resets nor counts a fallen robot: one that stays down goes on executing gaits on
+its back, each of them a fall again. Per variant of a sweep (``<sweep>/<variant>/seed<s>/``, up
+to ``--budget``) this lists the runs with ``--stretch`` or more falls in a row, and per variant
+the falls in all.
+
+    python experiments/falls.py runs/experiments/policy_comparison_cpu10000 --budget 10000 --tag _cpu10000
+
+Writes ``results/falls{tag}.md`` and ``.csv`` (one row per variant x seed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from common import RESULTS, metrics_to_budget, seed_of, seed_runs, sweep_variants, write_table
+
+COLUMNS = ["falls", "longest_stretch", "stretch_from", "stretch_steps_outside"]
+
+
+def fell(rows: Sequence[dict[str, Any]]) -> np.ndarray:
+    """(len(rows),) bool: the logged behaviours that fell (invalid, no collision, no NaN discarded)."""
+    nan = np.diff(np.array([0] + [row["discarded_nan"] for row in rows])) > 0
+    return np.array([not row["valid"] and not row["collided"] for row in rows], dtype=bool) & ~nan
+
+
+def fall_stats(rows: Sequence[dict[str, Any]]) -> dict[str, float]:
+    """``COLUMNS`` of one run: its falls, the longest stretch of falls in a row, the evaluation it
+    began at (0 if none) and how many of its steps ended outside the safe area."""
+    down = fell(rows)
+    longest, start, run = 0, 0, 0
+    for i, d in enumerate(down):
+        run = run + 1 if d else 0
+        if run > longest:
+            longest, start = run, i - run + 1
+    outside = sum(row["end_distance"] <= 0.0 for row in rows[start : start + longest])
+    return {
+        "falls": float(down.sum()),
+        "longest_stretch": float(longest),
+        "stretch_from": float(rows[start]["evaluation"]) if longest else 0.0,
+        "stretch_steps_outside": float(outside),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("sweep", type=Path, help="a sweep's run directory (holds <variant>/seed<s>/)")
+    parser.add_argument("--budget", type=int, required=True, help="read each run up to this evaluation")
+    parser.add_argument("--stretch", type=int, default=50, help="list the runs with at least this many falls in a row")
+    parser.add_argument("--tag", default="", help="suffix of the result files")
+    parser.add_argument("--results", type=Path, default=RESULTS, help="where the tables go")
+    args = parser.parse_args()
+    lines = [
+        f"Falls (invalid behaviours without a collision or a NaN) in {args.sweep.name} to evaluation {args.budget:,}",
+        "",
+        f"| variant | runs | falls (all runs) | runs with {args.stretch}+ in a row: seed (from evaluation, falls in a row, of them outside) |",
+        "| --- | --- | --- | --- |",
+    ]
+    args.results.mkdir(parents=True, exist_ok=True)
+    with open(args.results / f"falls{args.tag}.csv", "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["variant", "seed", *COLUMNS])
+        for variant in sweep_variants(args.sweep):
+            dirs = seed_runs(args.sweep / variant)
+            stats = [fall_stats(metrics_to_budget(d, args.budget)) for d in dirs]
+            for d, s in zip(dirs, stats):
+                writer.writerow([variant, seed_of(d), *(int(s[k]) for k in COLUMNS)])
+            down = [
+                f"{seed_of(d)} ({int(s['stretch_from']):,}, {int(s['longest_stretch']):,}, {int(s['stretch_steps_outside']):,})"
+                for d, s in zip(dirs, stats)
+                if s["longest_stretch"] >= args.stretch
+            ]
+            lines.append(f"| {variant} | {len(dirs)} | {int(sum(s['falls'] for s in stats)):,} | {', '.join(down) or 'none'} |")
+    write_table(args, "falls", lines)
+
+
+if __name__ == "__main__":
+    main()
