@@ -224,16 +224,25 @@ def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namesp
     return dirs
 
 
-def window_parser(description: str, near: str) -> argparse.ArgumentParser:
-    """The arguments of a script that reads a finished sweep over a window of evaluations:
-    the sweep, ``--budget``, ``--after``, ``--margin`` (``near`` says what it measures), ``--tag``, ``--results``."""
+def sweep_parser(
+    description: str,
+    budget_help: str = "read each run up to this evaluation",
+    sweep_help: str = "a sweep's run directory (holds <variant>/seed<s>/)",
+) -> argparse.ArgumentParser:
+    """The arguments of a script that reads a finished sweep: the sweep, ``--budget``, ``--tag``, ``--results``."""
     parser = argparse.ArgumentParser(description=description)
-    parser.add_argument("sweep", type=Path, help="a sweep's run directory (holds <variant>/seed<s>/)")
-    parser.add_argument("--budget", type=int, required=True, help="the window's last evaluation")
-    parser.add_argument("--after", type=int, default=0, help="the window starts after this evaluation")
-    parser.add_argument("--margin", type=float, default=0.5, help=f"'near the boundary': {near} at most this far inside it (m)")
+    parser.add_argument("sweep", type=Path, help=sweep_help)
+    parser.add_argument("--budget", type=int, required=True, help=budget_help)
     parser.add_argument("--tag", default="", help="suffix of the result files")
     parser.add_argument("--results", type=Path, default=RESULTS, help="where the tables go")
+    return parser
+
+
+def window_parser(description: str, near: str) -> argparse.ArgumentParser:
+    """:func:`sweep_parser` over a window of evaluations: also ``--after`` and ``--margin`` (``near`` says what it measures)."""
+    parser = sweep_parser(description, "the window's last evaluation")
+    parser.add_argument("--after", type=int, default=0, help="the window starts after this evaluation")
+    parser.add_argument("--margin", type=float, default=0.5, help=f"'near the boundary': {near} at most this far inside it (m)")
     return parser
 
 
@@ -290,9 +299,14 @@ def finals(runs: Sequence[Path], keys: Sequence[str], budget: int) -> dict[str, 
     return {k: np.array([row[k] for row in last], dtype=float) for k in keys}
 
 
+def counter_rose(rows: Sequence[dict[str, Any]], key: str) -> np.ndarray:
+    """(len(rows),) bool: the logged steps at which the cumulative count ``key`` rose (from 0 before the first row)."""
+    return np.diff(np.array([0] + [row[key] for row in rows])) > 0
+
+
 def fallback_steps(rows: Sequence[dict[str, Any]]) -> np.ndarray:
-    """(len(rows),) bool: the logged steps that were fallback selections (the cumulative ``fallbacks`` count rose)."""
-    return np.diff(np.array([0] + [row["fallbacks"] for row in rows])) > 0
+    """(len(rows),) bool: the logged steps that were fallback selections (the ``fallbacks`` count rose)."""
+    return counter_rose(rows, "fallbacks")
 
 
 def travel(row: dict[str, Any]) -> float:

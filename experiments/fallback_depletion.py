@@ -29,7 +29,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from common import began_near, fallback_steps, metrics_to_budget, seed_of, seed_runs, sweep_variants, travel, window_parser, write_table
+from common import began_near, counter_rose, fallback_steps, metrics_to_budget, seed_of, seed_runs, sweep_variants, travel, window_parser, write_table
 
 COLUMNS = ["selections", "fallbacks", "near_fallbacks", "near_fallbacks_outside", "fallback_travel_m"]
 
@@ -42,10 +42,9 @@ def selections_since_refill(rows: Sequence[dict[str, Any]]) -> np.ndarray:
     initialisation or a variation step leaves it as it was.
     """
     since = np.zeros(len(rows), dtype=int)
-    refills, count = 0, 0
-    for i, row in enumerate(rows):
-        if row["refills"] > refills:
-            refills, count = row["refills"], 0
+    count = 0
+    for i, (row, fresh) in enumerate(zip(rows, counter_rose(rows, "refills"))):
+        count = 0 if fresh else count
         since[i] = count
         count += row["mode"] == "candidate"
     return since

@@ -15,22 +15,20 @@ Writes ``results/falls{tag}.md`` and ``.csv`` (one row per variant x seed).
 
 from __future__ import annotations
 
-import argparse
 import csv
-from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
-from common import RESULTS, metrics_to_budget, seed_of, seed_runs, sweep_variants, write_table
+from common import counter_rose, metrics_to_budget, seed_of, seed_runs, sweep_parser, sweep_variants, write_table
 
 COLUMNS = ["falls", "longest_stretch", "stretch_from", "stretch_steps_outside"]
 
 
 def fell(rows: Sequence[dict[str, Any]]) -> np.ndarray:
     """(len(rows),) bool: the logged behaviours that fell (invalid, no collision, no NaN discarded)."""
-    nan = np.diff(np.array([0] + [row["discarded_nan"] for row in rows])) > 0
-    return np.array([not row["valid"] and not row["collided"] for row in rows], dtype=bool) & ~nan
+    invalid = np.array([not row["valid"] and not row["collided"] for row in rows], dtype=bool)
+    return invalid & ~counter_rose(rows, "discarded_nan")
 
 
 def fall_stats(rows: Sequence[dict[str, Any]]) -> dict[str, float]:
@@ -52,12 +50,8 @@ def fall_stats(rows: Sequence[dict[str, Any]]) -> dict[str, float]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("sweep", type=Path, help="a sweep's run directory (holds <variant>/seed<s>/)")
-    parser.add_argument("--budget", type=int, required=True, help="read each run up to this evaluation")
+    parser = sweep_parser(__doc__.split("\n\n")[0])
     parser.add_argument("--stretch", type=int, default=50, help="list the runs with at least this many falls in a row")
-    parser.add_argument("--tag", default="", help="suffix of the result files")
-    parser.add_argument("--results", type=Path, default=RESULTS, help="where the tables go")
     args = parser.parse_args()
     lines = [
         f"Falls (invalid behaviours without a collision or a NaN) in {args.sweep.name} to evaluation {args.budget:,}",

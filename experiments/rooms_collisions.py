@@ -16,14 +16,12 @@ Writes ``results/rooms_collisions{tag}.md`` and ``.csv`` (one row per columns x 
 
 from __future__ import annotations
 
-import argparse
 import csv
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from common import RESULTS, mean_std, metrics_to_budget, run_arena, seed_of, seed_runs, write_table
+from common import mean_std, metrics_to_budget, run_arena, seed_of, seed_runs, sweep_parser, write_table
 from rooms import COLUMNS
 
 from rfqd_jax.arenas import signed_distance
@@ -65,12 +63,11 @@ def recovery_starts(rows: list[dict[str, Any]], arena: Any) -> tuple[np.ndarray,
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("sweep", type=Path, help="the rooms sweep's run directory (holds rf_qd-<columns>/seed<s>/)")
-    parser.add_argument("--budget", type=int, required=True, help="read every run up to this evaluation")
+    parser = sweep_parser(
+        __doc__.split("\n\n")[0], "read every run up to this evaluation",
+        "the rooms sweep's run directory (holds rf_qd-<columns>/seed<s>/)",
+    )
     parser.add_argument("--reach", type=float, default=0.28, help="how far the feet reach from the torso centre (m)")
-    parser.add_argument("--tag", default="", help="suffix of the result files")
-    parser.add_argument("--results", type=Path, default=RESULTS, help="where the tables go")
     args = parser.parse_args()
     first = sorted(args.sweep.glob("rf_qd-*/seed*/config.yaml"))
     if not first:
