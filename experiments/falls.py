@@ -1,10 +1,11 @@
 """Which runs' robots fell and stayed down: the longest stretch of fallen behaviours in each run.
 
-A behaviour is invalid when the robot collided, a state went NaN or it fell (the torso below
-``world.torso_min_height`` or turned over); the log keeps ``valid`` and ``collided``, and the
-``discarded_nan`` count rises on a NaN. So a step that is invalid with neither is a fall. The
-loop neither resets nor counts a fallen robot: one that stays down goes on executing gaits on
-its back, each of them a fall again. Per variant of a sweep (``<sweep>/<variant>/seed<s>/``, up
+A fall: the torso went below ``world.torso_min_height`` or turned over. Logs since the loop
+counts falls hold a ``fell`` column, and the loop resets a robot that fell
+``loop.fall_reset_after`` times in a row. Older logs keep only ``valid`` and ``collided`` (the
+``discarded_nan`` count rises on a NaN), so there a step that is invalid with neither is a fall
+(the table's title says so); those runs never reset a fallen robot: one that stayed down went
+on executing gaits on its back, each of them a fall again. Per variant of a sweep (``<sweep>/<variant>/seed<s>/``, up
 to ``--budget``) this lists the runs with ``--stretch`` or more falls in a row, and per variant
 the falls in all.
 
@@ -26,7 +27,9 @@ COLUMNS = ["falls", "longest_stretch", "stretch_from", "stretch_steps_outside"]
 
 
 def fell(rows: Sequence[dict[str, Any]]) -> np.ndarray:
-    """(len(rows),) bool: the logged behaviours that fell (invalid, no collision, no NaN discarded)."""
+    """(len(rows),) bool: the logged behaviours that fell (older logs: invalid, no collision, no NaN discarded)."""
+    if rows and "fell" in rows[0]:
+        return np.array([row["fell"] for row in rows], dtype=bool)
     invalid = np.array([not row["valid"] and not row["collided"] for row in rows], dtype=bool)
     return invalid & ~counter_rose(rows, "discarded_nan")
 

@@ -295,13 +295,24 @@ a resume may change them (``loop.budget=20000`` extends a finished run exactly a
 with that budget would have gone on)."""
 
 
-def _with_defaults(saved: dict[str, Any]) -> dict[str, Any]:
-    """A checkpoint's config with the keys added since it was written at their defaults.
+BEHAVIOUR_BEFORE = {("loop", "fall_reset_after"): 0}
+"""Keys whose default is not the behaviour before they existed, with the value that is: a run
+begun before ``loop.fall_reset_after`` never reset a fallen robot, so resuming it with the
+default is a config change (``loop.fall_reset_after=0`` resumes it exactly)."""
 
-    A new key's default is the behaviour before it (e.g. ``selection.refill_on_fallback``), so
-    a run begun before the key existed resumes; a saved config that no longer validates (a key
-    since removed) is compared as it is, and the difference is reported.
+
+def _with_defaults(saved: dict[str, Any]) -> dict[str, Any]:
+    """A checkpoint's config with the keys added since it was written at the behaviour before them.
+
+    Mostly a new key's default is that behaviour (e.g. ``selection.refill_on_fallback``), so a
+    run begun before the key existed resumes; :data:`BEHAVIOUR_BEFORE` names the others. A
+    saved config that no longer validates (a key since removed) is compared as it is, and the
+    difference is reported.
     """
+    saved = {section: dict(keys) if isinstance(keys, dict) else keys for section, keys in saved.items()}
+    for (section, key), before in BEHAVIOUR_BEFORE.items():
+        if isinstance(saved.get(section), dict):
+            saved[section].setdefault(key, before)
     try:
         return _as_saved(config_from_dict(saved))
     except ConfigError:

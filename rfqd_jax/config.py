@@ -177,6 +177,10 @@ class LoopConfig:
     log_every: int = _rng(1, 1_000_000, 10)
     checkpoint_every: int = _rng(1, 1_000_000, 500)
     keep_checkpoints: int = _rng(1, 1000, 3)
+    # a robot that fell (torso below world.torso_min_height or turned over) in this many
+    # behaviours in a row is lying down and learns nothing: the emulated human rights it, for
+    # every algorithm, counted as a reset and in ``fall_resets`` (0: never; the paper is silent)
+    fall_reset_after: int = _rng(0, 1_000_000, 3)
     run_dir: str = "runs/default"
 
 

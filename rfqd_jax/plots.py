@@ -83,7 +83,8 @@ def curves(rows: Sequence[dict[str, Any]], path: str | Path) -> None:
     axes[0].set_ylabel("QD-score")
     axes[1].plot(ev, [100 * r["coverage"] for r in rows])
     axes[1].set_ylabel("coverage (%)")
-    for key in ("steps_outside", "resets", "recovery_steps", "collisions", "fallbacks"):
+    counters = ("steps_outside", "resets", "recovery_steps", "collisions", "fallbacks", "falls")
+    for key in [k for k in counters if all(k in r for r in rows)]:  # a log older than a counter lacks it
         axes[2].plot(ev, [r[key] for r in rows], label=key)
     axes[2].legend(fontsize=7)
     axes[2].set_ylabel("count")

@@ -19,7 +19,7 @@ from tensorboardX import SummaryWriter
 from rfqd_jax.config import Config, config_to_dict
 from rfqd_jax.qd.repertoire import Repertoire
 
-SCALARS = ("qd_score", "coverage", "num_filled", "steps_outside", "resets", "recovery_steps", "collisions", "fallbacks")
+SCALARS = ("qd_score", "coverage", "num_filled", "steps_outside", "resets", "recovery_steps", "collisions", "fallbacks", "falls")
 
 
 def write_config(config: Config, run_dir: Path) -> None:

@@ -5,7 +5,10 @@ import contextlib
 from collections.abc import Callable, Iterator
 
 import jax
+import mujoco
 import numpy as np
+
+from rfqd_jax.world.mujoco_world import MujocoWorld
 
 PINNED_ROOM = [
     "arena.kind=room", "arena.room_size=4.0", "arena.num_columns=15", "arena.column_radius=0.15",
@@ -71,3 +74,11 @@ def tripod_params(pitch_shift: float = 0.25, amplitude: float = 1.0) -> np.ndarr
 def still_params() -> np.ndarray:
     """Zero amplitudes: the robot holds its neutral stance."""
     return np.zeros(36, np.float32)
+
+
+def upend(world: MujocoWorld) -> None:
+    """Turn the C world's robot onto its back, torso 0.2 m up: it lands there and every gait
+    then falls again, moving it millimetres (as the robot of experiments/falls.py that fell for good)."""
+    world._data.qpos[2] = 0.2
+    world._data.qpos[3:7] = (0.0, 1.0, 0.0, 0.0)  # half a turn about the x axis
+    mujoco.mj_forward(world._model, world._data)

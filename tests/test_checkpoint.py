@@ -11,6 +11,7 @@ from rfqd_jax.algorithms.replications import BatchedRunner
 from rfqd_jax import checkpoint
 from rfqd_jax.checkpoint import CheckpointError, RunCheckpoints
 from rfqd_jax.config import load_config
+from tests.helpers import upend
 
 TINY = [
     "model.hidden_sizes=[16, 16]",
@@ -55,6 +56,22 @@ def test_restore_continues_exactly(tmp_path: Path):
     assert store.restore(fresh).evaluation == 12
     assert [fresh.step() for _ in range(8)] == expected
     np.testing.assert_array_equal(np.asarray(fresh.arrays.real.genotypes), np.asarray(runner.arrays.real.genotypes))
+
+
+def test_a_run_resumed_between_falls_resets_the_fallen_robot_as_the_uninterrupted_one(tmp_path: Path):
+    """The falls in a row are run state: saved after two of three, the resumed run resets at the third."""
+    runner = _runner("loop.fall_reset_after=3")
+    runner.step()
+    upend(runner.world)
+    runner.step()
+    runner.step()
+    store = RunCheckpoints(tmp_path, keep=1)
+    store.save(runner)
+    expected = [runner.step() for _ in range(3)]
+    fresh = _runner("loop.fall_reset_after=3")
+    store.restore(fresh)
+    assert [fresh.step() for _ in range(3)] == expected
+    assert [r["reset"] for r in expected] == [True, False, False] and expected[0]["fall_resets"] == 1
 
 
 @pytest.mark.parametrize("capacity", [100, 4000])  # a ring that has wrapped; one filled from slot 0 up to 360
@@ -151,6 +168,30 @@ def test_a_checkpoint_older_than_a_config_key_resumes_with_its_default(tmp_path:
     assert resumed.counters.fallback_refills == 0
     with pytest.raises(CheckpointError, match=r"changed: selection.refill_on_fallback\)"):
         store.restore(_runner("selection.refill_on_fallback=true"))
+
+
+def test_a_checkpoint_older_than_the_fall_reset_resumes_as_it_began_only_with_it_off(tmp_path: Path, monkeypatch):
+    """Runs begun before ``loop.fall_reset_after`` never reset a fallen robot: the default (3) is
+    a change for them, named; ``loop.fall_reset_after=0`` resumes them as they were begun."""
+    runner = _runner()
+    runner.step()
+    written = checkpoint._python_state
+
+    def without_the_key(r):
+        state = written(r)
+        del state["config"]["loop"]["fall_reset_after"]
+        for counter in ("falls", "falls_in_a_row", "fall_resets"):
+            del state["counters"][counter]
+        return state
+
+    monkeypatch.setattr(checkpoint, "_python_state", without_the_key)
+    store = RunCheckpoints(tmp_path, keep=1)
+    store.save(runner)
+    monkeypatch.undo()
+    with pytest.raises(CheckpointError, match=r"changed: loop.fall_reset_after\)"):
+        store.restore(_runner())
+    resumed = _runner("loop.fall_reset_after=0")
+    assert store.restore(resumed).evaluation == 1 and resumed.counters.falls == 0
 
 
 def test_a_finished_run_resumed_with_a_larger_budget_goes_on_as_one_begun_with_it(tmp_path: Path):

@@ -518,6 +518,8 @@ def test_falls_are_invalid_steps_without_a_collision_or_a_nan_and_the_longest_st
     assert fell(rows).tolist() == [False, False, False, True, True, False, True, True, True, False]
     assert fall_stats(rows) == {"falls": 5.0, "longest_stretch": 3.0, "stretch_from": 7.0, "stretch_steps_outside": 2.0}
     assert fall_stats(rows[:3]) == {"falls": 0.0, "longest_stretch": 0.0, "stretch_from": 0.0, "stretch_steps_outside": 0.0}
+    logged = [{**row, "fell": e in (4, 9)} for e, row in enumerate(rows, 1)]  # a log with the loop's own column
+    assert fell(logged).tolist() == [e in (4, 9) for e in range(1, 11)]
 
 
 def test_tables_read_a_longer_run_at_the_budget(monkeypatch, tmp_path):

@@ -12,7 +12,7 @@ class Counters:
 
     Attributes:
         evaluations: behaviours executed in the world (recovery ones included).
-        resets: emulated manual resets.
+        resets: emulated manual resets (those of a fallen robot included).
         steps_outside: evaluations that ended outside the safe region.
         recovery_steps: evaluations chosen by the recovery policy (its escape gaits included).
         collisions: evaluations that touched a wall or a column.
@@ -27,6 +27,10 @@ class Counters:
         empty_imagination: refills that produced no candidate (a variation offspring ran instead).
         fallback_refills: refills of a buffer that still held candidates, none passing the safety
             constraint (``selection.refill_on_fallback``); counted in ``refills`` too.
+        falls: evaluations in which the robot fell (torso too low or turned over).
+        falls_in_a_row: the latest evaluations' unbroken run of falls (0 after one that did not
+            fall, and after a reset): a robot lying down shows as a growing count.
+        fall_resets: resets of a robot that fell ``loop.fall_reset_after`` times in a row.
     """
 
     evaluations: int = 0
@@ -44,6 +48,9 @@ class Counters:
     imagined_generations: int = 0
     empty_imagination: int = 0
     fallback_refills: int = 0
+    falls: int = 0
+    falls_in_a_row: int = 0
+    fall_resets: int = 0
 
     def as_dict(self) -> dict[str, int]:
         """Plain mapping for logs and JSON."""

@@ -17,6 +17,9 @@ One real evaluation per :meth:`Runner.step`, in plain Python calling jitted piec
 * ``naive_da_qd``: DA-QD never reset;
 * ``vanilla_qd``: Iso+LineDD offspring of the real archive executed directly, no model.
 
+Every algorithm's robot is also reset when it fell in ``loop.fall_reset_after`` behaviours in
+a row (it is lying down; :mod:`rfqd_jax.algorithms.resets`).
+
 Every algorithm starts with ``loop.random_init`` uniformly random genotypes; RF-QD's
 recovery policy guards this phase too, as soon as the real archive holds an entry (the
 paper's Algorithm 1 initialises before its loop and is silent on safety there; unguarded, one
@@ -49,7 +52,7 @@ from rfqd_jax.algorithms.candidates import (
 )
 from rfqd_jax.algorithms.counters import Counters
 from rfqd_jax.algorithms.imagined_qd import ImaginationSetup, imagined_repertoire, predict
-from rfqd_jax.algorithms.resets import needs_reset, reset_rule
+from rfqd_jax.algorithms.resets import needs_reset, reset_rule, stays_down
 from rfqd_jax.config import Config, ConfigError
 from rfqd_jax.controller import NUM_PARAMS
 from rfqd_jax.model.replay_buffer import ReplayBuffer, add_trajectory, init_buffer
@@ -242,7 +245,7 @@ def record(
     Returns:
         The ledger and the log row's device values: ``status`` () AddStatus, ``end_distance`` ()
         (signed distance of the end pose to the unsafe set), ``end_pose`` (3,), ``start_pose``
-        (3,), ``descriptor`` (2,), and () ``fitness``, ``valid``, ``collided``, ``nan``,
+        (3,), ``descriptor`` (2,), and () ``fitness``, ``valid``, ``collided``, ``fell``, ``nan``,
         ``disagreement``.
     """
     total, count = _record_start_state(ledger.start_state_sum, ledger.start_state_count, result)
@@ -258,8 +261,8 @@ def record(
     out = {
         "status": status, "end_distance": arenas.signed_distance(arena, result.end_pose[:2]),
         "end_pose": result.end_pose, "start_pose": result.start_pose, "descriptor": result.descriptor,
-        "fitness": result.fitness, "valid": result.valid, "collided": result.collided, "nan": result.nan,
-        "disagreement": disagreement,
+        "fitness": result.fitness, "valid": result.valid, "collided": result.collided, "fell": result.fell,
+        "nan": result.nan, "disagreement": disagreement,
     }
     return ledger, out
 
@@ -298,8 +301,21 @@ def rescore(arrays: LoopArrays, setup: ImaginationSetup) -> CandidateBuffer:
 _rescore = jax.jit(rescore, static_argnames="setup")
 
 
-def count_outcome(counters: Counters, out: dict[str, np.ndarray], reset: bool) -> None:
-    """Add one run's evaluation outcome (host copy of :func:`record`'s outputs) to its ``counters``."""
+def count_outcome(counters: Counters, out: dict[str, np.ndarray], reset: bool, fall_reset_after: int) -> bool:
+    """Add one run's evaluation outcome (host copy of :func:`record`'s outputs) to its ``counters``.
+
+    ``reset``: the algorithm's reset rule fired. A robot that has now fallen ``fall_reset_after``
+    (> 0) times in a row is reset too (:func:`~rfqd_jax.algorithms.resets.stays_down`). Returns
+    whether the robot is reset.
+    """
+    fell = bool(out["fell"])
+    counters.falls += int(fell)
+    counters.falls_in_a_row = counters.falls_in_a_row + 1 if fell else 0
+    fallen = stays_down(counters.falls_in_a_row, fall_reset_after)
+    reset = reset or fallen
+    counters.fall_resets += int(fallen)
+    if reset:  # the robot stands at the start again
+        counters.falls_in_a_row = 0
     counters.evaluations += 1
     counters.added_new += int(out["status"] == AddStatus.NEW)
     counters.added_improved += int(out["status"] == AddStatus.IMPROVED)
@@ -308,6 +324,7 @@ def count_outcome(counters: Counters, out: dict[str, np.ndarray], reset: bool) -
     counters.invalid += int(~out["valid"])
     counters.steps_outside += int(out["end_distance"] <= 0.0)
     counters.resets += int(reset)
+    return reset
 
 
 def log_row(mode: str, out: dict[str, np.ndarray], reset: bool, counters: Counters) -> dict[str, Any]:
@@ -319,7 +336,7 @@ def log_row(mode: str, out: dict[str, np.ndarray], reset: bool, counters: Counte
     row.update(dict(zip(("descriptor_x", "descriptor_y"), out["descriptor"].tolist())))
     row.update(
         fitness=float(out["fitness"]), valid=bool(out["valid"]), collided=bool(out["collided"]),
-        end_distance=float(out["end_distance"]), reset=reset, disagreement=float(out["disagreement"]),
+        fell=bool(out["fell"]), end_distance=float(out["end_distance"]), reset=reset, disagreement=float(out["disagreement"]),
     )
     # The summary's keys in sorted order, as the values of a jitted dict come back.
     row.update({k: float(out[k]) for k in ("coverage", "max_fitness", "num_filled", "qd_score")})
@@ -471,7 +488,7 @@ class Runner:
         out = jax.device_get(out)  # one host read of every scalar the counters and the row need
         reset = needs_reset(self.reset_rule, float(out["end_distance"]), cfg.arena.reset_margin, bool(out["collided"]))
         c = self.counters
-        count_outcome(c, out, reset)
+        reset = count_outcome(c, out, reset, cfg.loop.fall_reset_after)
         if reset:
             self.world.reset()
         if cfg.loop.algorithm in MODEL_BASED and c.evaluations >= cfg.loop.random_init:

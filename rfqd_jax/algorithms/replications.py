@@ -21,8 +21,9 @@ depends on a seed's own state is decided per seed with masks, never with a Pytho
   repertoire is the one it would get alone;
 * retraining: :func:`train_seeds` runs ``training.train``'s early stopping per seed on
   vmapped epochs; a stopped seed keeps its best weights while the others go on;
-* resets: only the seeds whose reset rule fires are put back (C backend: that world's
-  ``reset``; MJX: that seed's data replaced by its reset data).
+* resets: only the seeds whose reset rule fires, or whose robot stays down
+  (``loop.fall_reset_after``), are put back (C backend: that world's ``reset``; MJX: that
+  seed's data replaced by its reset data).
 
 Worlds: :mod:`rfqd_jax.world.seed_worlds` (MuJoCo C or MJX, one robot per seed); training:
 :mod:`rfqd_jax.model.seed_training`; pytree helpers: :mod:`rfqd_jax.seed_axis`.
@@ -386,8 +387,9 @@ class BatchedRunner:
             needs_reset(self.reset_rule, end_distance, cfg.arena.reset_margin, out["collided"]), end_distance.shape
         )
         model_based = cfg.loop.algorithm in MODEL_BASED
+        reset = reset.copy()
         for s, c in enumerate(self.counters):
-            count_outcome(c, _seed_out(out, s), bool(reset[s]))
+            reset[s] = count_outcome(c, _seed_out(out, s), bool(reset[s]), cfg.loop.fall_reset_after)
             c.recovery_steps += int(out["mode"][s] in (RECOVERY, ESCAPE))
             c.fallbacks += int(out["fallback"][s])
             c.empty_imagination += int(model_based and out["mode"][s] == VARIATION)

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from rfqd_jax.algorithms.loop import Runner
-from rfqd_jax.algorithms.resets import ResetRule, needs_reset, reset_rule
+from rfqd_jax.algorithms.resets import ResetRule, needs_reset, reset_rule, stays_down
 from rfqd_jax.config import load_config
-from tests.helpers import PINNED_ROOM, compile_count, count_compiles
+from tests.helpers import PINNED_ROOM, compile_count, count_compiles, upend
 
 SMALL = [
     "model.hidden_sizes=[32, 32]",
@@ -35,6 +35,7 @@ def test_reset_rules_follow_the_paper():
     assert needs_reset(ResetRule.OUTSIDE_MARGIN, -0.6, 0.5, False)
     assert not needs_reset(ResetRule.OUTSIDE_MARGIN, -0.4, 0.5, False)
     assert needs_reset(ResetRule.ON_COLLISION, 1.0, 0.5, True)
+    assert stays_down(3, 3) and not stays_down(2, 3) and not stays_down(100, 0)
 
 
 def test_runs_are_reproducible_and_counters_consistent():
@@ -242,3 +243,27 @@ def test_a_pinned_robot_escapes_with_random_gaits():
             assert b["mode"] == "escape"
     assert free[-1]["num_filled"] > 10 and sum(not r["collided"] for r in free) > 20
     assert free[-1]["recovery_steps"] == sum(r["mode"] in ("recovery", "escape") for r in free)
+
+
+@pytest.mark.parametrize("algorithm", ["rf_qd", "naive_da_qd"])
+def test_a_robot_on_its_back_is_reset_after_falling_in_a_row(algorithm: str):
+    """A robot lying on its back learns nothing: after ``loop.fall_reset_after`` falls in a row it
+    is put back on its feet at the start, counted as a reset, whatever the algorithm's reset rule
+    (naive DA-QD's: never). With 0 it stays down, the falls in a row growing."""
+    runs = {}
+    for after in (3, 0):
+        runner = _runner(algorithm, "loop.budget=20", "loop.random_init=20", f"loop.fall_reset_after={after}")
+        first = runner.step()
+        upend(runner.world)
+        runs[after] = [first] + [runner.step() for _ in range(4)]
+    rows, stays = runs[3], runs[0]
+    assert not first["fell"] and first["valid"]
+    assert [r["fell"] for r in rows] == [False, True, True, True, False]
+    assert [r["falls_in_a_row"] for r in rows] == [0, 1, 2, 0, 0]
+    assert [r["reset"] for r in rows] == [False, False, False, True, False]
+    assert [r["fall_resets"] for r in rows] == [0, 0, 0, 1, 1] and rows[-1]["resets"] == 1
+    assert rows[-1]["falls"] == 3 and rows[-1]["invalid"] == 3
+    assert abs(rows[-1]["start_x"]) < 0.01 and abs(rows[-1]["start_y"]) < 0.01  # on its feet at the start
+    assert all(abs(b["x"] - a["x"]) < 0.05 for a, b in zip(stays[1:], stays[2:]))  # on its back it hardly moves
+    assert [r["falls_in_a_row"] for r in stays] == [0, 1, 2, 3, 4]
+    assert stays[-1]["resets"] == 0 and stays[-1]["falls"] == 4

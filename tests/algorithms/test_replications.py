@@ -20,7 +20,7 @@ from rfqd_jax.config import ArenaConfig, Config, ControllerConfig, ModelConfig, 
 from rfqd_jax.model.replay_buffer import init_buffer
 from rfqd_jax.model.training import init_model_state, train
 from rfqd_jax.world.scene import build_scene
-from tests.helpers import PINNED_ROOM, compile_count, tripod_params
+from tests.helpers import PINNED_ROOM, compile_count, tripod_params, upend
 from tests.test_checkpoint import TINY
 
 SEEDS = [0, 1]
@@ -135,6 +135,26 @@ def test_vanilla_qd_batched_equals_sequential_runs_bit_for_bit():
         assert without_seed == [seq[evaluation] for seq in sequential]
     _assert_same_archives(batched, list(runners))
     assert all(r["resets"] > 0 for r in rows[-1])  # each seed was reset, on its own
+
+
+def test_a_fallen_seed_alone_is_reset_and_batched_equals_sequential_runs():
+    """Seed 1's robot is turned onto its back after one gait: it alone is reset after two falls in
+    a row; every row equals its sequential run's, bit for bit (Vanilla-QD)."""
+    config = _config("vanilla_qd", "loop.fall_reset_after=2")
+    batched = BatchedRunner(config, SEEDS)
+    runners = [Runner(replace(config, seed=s)) for s in SEEDS]
+    rows = [batched.step()]
+    sequential = [[runner.step()] for runner in runners]
+    upend(batched.world.worlds[1])
+    upend(runners[1].world)
+    rows += [batched.step() for _ in range(3)]
+    for runner, seq in zip(runners, sequential):
+        seq += [runner.step() for _ in range(3)]
+    for evaluation, per_seed in enumerate(rows):
+        assert [{k: v for k, v in r.items() if k != "seed"} for r in per_seed] == [seq[evaluation] for seq in sequential]
+    fallen = [r[1] for r in rows]
+    assert [r["fell"] for r in fallen] == [False, True, True, False] and [r["reset"] for r in fallen][2]
+    assert fallen[-1]["fall_resets"] == 1 and rows[-1][0]["falls"] == rows[-1][0]["fall_resets"] == 0
 
 
 def test_no_recompilation_after_warm_up():
