@@ -146,23 +146,31 @@ def test_the_replay_capacity_may_change_only_before_the_ring_wraps(tmp_path: Pat
             store.restore(other, allow_config_change=True)
 
 
-def test_a_checkpoint_older_than_a_config_key_resumes_with_its_default(tmp_path: Path, monkeypatch):
-    """A checkpoint written before ``selection.refill_on_fallback`` and the ``fallback_refills``
-    counter existed resumes (the counter from 0); setting the key on is a change."""
+def _saved_before(section: str, key: str, counters: tuple[str, ...], tmp_path: Path, monkeypatch) -> RunCheckpoints:
+    """A :data:`TINY` run checkpointed after one evaluation as a version before ``section.key``
+    and ``counters`` existed would have written it."""
     runner = _runner()
     runner.step()
     written = checkpoint._python_state
 
     def without_the_key(r):
         state = written(r)
-        del state["config"]["selection"]["refill_on_fallback"]
-        del state["counters"]["fallback_refills"]
+        del state["config"][section][key]
+        for counter in counters:
+            del state["counters"][counter]
         return state
 
     monkeypatch.setattr(checkpoint, "_python_state", without_the_key)
     store = RunCheckpoints(tmp_path, keep=1)
     store.save(runner)
     monkeypatch.undo()
+    return store
+
+
+def test_a_checkpoint_older_than_a_config_key_resumes_with_its_default(tmp_path: Path, monkeypatch):
+    """A checkpoint written before ``selection.refill_on_fallback`` and the ``fallback_refills``
+    counter existed resumes (the counter from 0); setting the key on is a change."""
+    store = _saved_before("selection", "refill_on_fallback", ("fallback_refills",), tmp_path, monkeypatch)
     resumed = _runner()
     assert store.restore(resumed).evaluation == 1
     assert resumed.counters.fallback_refills == 0
@@ -173,21 +181,7 @@ def test_a_checkpoint_older_than_a_config_key_resumes_with_its_default(tmp_path:
 def test_a_checkpoint_older_than_the_fall_reset_resumes_as_it_began_only_with_it_off(tmp_path: Path, monkeypatch):
     """Runs begun before ``loop.fall_reset_after`` never reset a fallen robot: the default (3) is
     a change for them, named; ``loop.fall_reset_after=0`` resumes them as they were begun."""
-    runner = _runner()
-    runner.step()
-    written = checkpoint._python_state
-
-    def without_the_key(r):
-        state = written(r)
-        del state["config"]["loop"]["fall_reset_after"]
-        for counter in ("falls", "falls_in_a_row", "fall_resets"):
-            del state["counters"][counter]
-        return state
-
-    monkeypatch.setattr(checkpoint, "_python_state", without_the_key)
-    store = RunCheckpoints(tmp_path, keep=1)
-    store.save(runner)
-    monkeypatch.undo()
+    store = _saved_before("loop", "fall_reset_after", ("falls", "falls_in_a_row", "fall_resets"), tmp_path, monkeypatch)
     with pytest.raises(CheckpointError, match=r"changed: loop.fall_reset_after\)"):
         store.restore(_runner())
     resumed = _runner("loop.fall_reset_after=0")
