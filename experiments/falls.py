@@ -5,9 +5,9 @@ counts falls hold a ``fell`` column, and the loop resets a robot that fell
 ``loop.fall_reset_after`` times in a row. Older logs keep only ``valid`` and ``collided`` (the
 ``discarded_nan`` count rises on a NaN), so there a step that is invalid with neither is a fall
 (the table's title says so); those runs never reset a fallen robot: one that stayed down went
-on executing gaits on its back, each of them a fall again. Per variant of a sweep (``<sweep>/<variant>/seed<s>/``, up
-to ``--budget``) this lists the runs with ``--stretch`` or more falls in a row, and per variant
-the falls in all.
+on executing gaits, each of them a fall again. Per variant of a sweep
+(``<sweep>/<variant>/seed<s>/``, up to ``--budget``) this lists the runs with ``--stretch`` or
+more falls in a row, and per variant the falls in all.
 
     python experiments/falls.py runs/experiments/policy_comparison_cpu10000 --budget 10000 --tag _cpu10000
 
