@@ -385,9 +385,8 @@ class BatchedRunner:
         end_distance = out["end_distance"].astype(np.float64)
         reset = np.broadcast_to(
             needs_reset(self.reset_rule, end_distance, cfg.arena.reset_margin, out["collided"]), end_distance.shape
-        )
+        ).copy()  # writable: a seed whose robot stays down is reset too
         model_based = cfg.loop.algorithm in MODEL_BASED
-        reset = reset.copy()
         for s, c in enumerate(self.counters):
             reset[s] = count_outcome(c, _seed_out(out, s), bool(reset[s]), cfg.loop.fall_reset_after)
             c.recovery_steps += int(out["mode"][s] in (RECOVERY, ESCAPE))

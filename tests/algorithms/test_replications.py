@@ -153,7 +153,7 @@ def test_a_fallen_seed_alone_is_reset_and_batched_equals_sequential_runs():
     for evaluation, per_seed in enumerate(rows):
         assert [{k: v for k, v in r.items() if k != "seed"} for r in per_seed] == [seq[evaluation] for seq in sequential]
     fallen = [r[1] for r in rows]
-    assert [r["fell"] for r in fallen] == [False, True, True, False] and [r["reset"] for r in fallen][2]
+    assert [r["fell"] for r in fallen] == [False, True, True, False] and fallen[2]["reset"]
     assert fallen[-1]["fall_resets"] == 1 and rows[-1][0]["falls"] == rows[-1][0]["fall_resets"] == 0
 
 
