@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 
 from rfqd_jax.world.mujoco_world import MujocoWorld
+from rfqd_jax.world.seed_worlds import MjxSeedWorlds
 
 PINNED_ROOM = [
     "arena.kind=room", "arena.room_size=4.0", "arena.num_columns=15", "arena.column_radius=0.15",
@@ -76,9 +77,18 @@ def still_params() -> np.ndarray:
     return np.zeros(36, np.float32)
 
 
+_ON_ITS_BACK = (0.2, 0.0, 1.0, 0.0, 0.0)
+"""Torso height (m) and orientation quaternion, half a turn about the x axis: qpos[2:7]."""
+
+
 def upend(world: MujocoWorld) -> None:
     """Turn the C world's robot onto its back, torso 0.2 m up: it lands there and every gait
     then falls again, moving it millimetres (as the robot of experiments/falls.py that fell for good)."""
-    world._data.qpos[2] = 0.2
-    world._data.qpos[3:7] = (0.0, 1.0, 0.0, 0.0)  # half a turn about the x axis
+    world._data.qpos[2:7] = _ON_ITS_BACK
     mujoco.mj_forward(world._model, world._data)
+
+
+def upend_mjx(worlds: MjxSeedWorlds, seed: int) -> None:
+    """:func:`upend` for one seed of an MJX batch (the next step's forward pass places the bodies)."""
+    qpos = worlds.data.qpos.at[seed, 2:7].set(np.asarray(_ON_ITS_BACK, np.float32))
+    worlds.data = worlds.data.replace(qpos=qpos)

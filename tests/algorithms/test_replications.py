@@ -20,7 +20,7 @@ from rfqd_jax.config import ArenaConfig, Config, ControllerConfig, ModelConfig, 
 from rfqd_jax.model.replay_buffer import init_buffer
 from rfqd_jax.model.training import init_model_state, train
 from rfqd_jax.world.scene import build_scene
-from tests.helpers import PINNED_ROOM, compile_count, tripod_params, upend
+from tests.helpers import PINNED_ROOM, compile_count, still_params, tripod_params, upend, upend_mjx
 from tests.test_checkpoint import TINY
 
 SEEDS = [0, 1]
@@ -230,15 +230,17 @@ def test_seeds_must_be_distinct():
 
 @pytest.mark.slow
 def test_mjx_seed_worlds_have_their_own_scene_data_and_resets():
-    """Per-seed column layouts in one vmapped MJX call agree with C; a reset touches one seed only."""
+    """Per-seed column layouts in one vmapped MJX call agree with C (the tripod turns over on seed
+    0's column in both); a reset touches one seed only; a robot on its back falls in both backends."""
     world, arena = WorldConfig(), ArenaConfig(kind="room")
     scenes = [build_scene(world, arena, np.array(c)) for c in ([[0.45, 0.0]], [[-1.0, 1.0]])]
     mjx_worlds = MjxSeedWorlds(scenes, world, ControllerConfig())
     c_worlds = MujocoSeedWorlds(scenes, world, ControllerConfig())
     params = jnp.asarray(np.stack([tripod_params()] * 2))
     result, expected = mjx_worlds.execute(params), c_worlds.execute(params)
-    assert np.asarray(result.collided).tolist() == [True, False]  # only seed 0 has a column ahead
-    assert np.asarray(expected.collided).tolist() == [True, False]
+    for outcome in (result, expected):
+        assert np.asarray(outcome.collided).tolist() == [True, False]  # only seed 0 has a column ahead
+        assert np.asarray(outcome.fell).tolist() == [True, False]  # the tripod climbs it and turns over
     np.testing.assert_allclose(np.asarray(result.descriptor), np.asarray(expected.descriptor), atol=BACKEND_TOLERANCE_M)
     walked = np.asarray(mjx_worlds.poses())
     for worlds in (mjx_worlds, c_worlds):
@@ -246,6 +248,14 @@ def test_mjx_seed_worlds_have_their_own_scene_data_and_resets():
     poses = np.asarray(mjx_worlds.poses())
     np.testing.assert_allclose(poses[0], np.asarray(c_worlds.poses())[0], atol=1e-6)
     np.testing.assert_array_equal(poses[1], walked[1])
+    # seed 1 turned onto its back falls in both backends (seed 0 stands still), and a reset stands it up
+    upend_mjx(mjx_worlds, 1)
+    upend(c_worlds.worlds[1])
+    still_then_tripod = jnp.asarray(np.stack([still_params(), tripod_params()]))
+    for worlds in (mjx_worlds, c_worlds):
+        assert np.asarray(worlds.execute(still_then_tripod).fell).tolist() == [False, True]
+        worlds.reset(np.array([False, True]))
+        assert np.asarray(worlds.execute(still_then_tripod).fell).tolist() == [False, False]
     # the runner drives the same kind of world (room, one seeded column per seed) step by step
     mjx_room = ["world.backend=mjx", "arena.kind=room", "arena.num_columns=1"]
     mjx_room += ["loop.algorithm=vanilla_qd", "loop.random_init=2"]
