@@ -23,7 +23,14 @@ import numpy as np
 
 from common import counter_rose, metrics_to_budget, seed_of, seed_runs, sweep_parser, sweep_variants, write_table
 
-COLUMNS = ["falls", "longest_stretch", "stretch_from", "stretch_steps_outside"]
+COLUMNS = ["falls", "collided_falls", "longest_stretch", "stretch_from", "stretch_steps_outside"]
+
+
+def definition(rows: Sequence[dict[str, Any]]) -> str:
+    """What :func:`fell` counts as a fall in these rows, for a table's title."""
+    if rows and "fell" in rows[0]:
+        return "the logged `fell`: torso too low or turned over, with or without a collision"
+    return "invalid behaviours without a collision or a NaN"
 
 
 def fell(rows: Sequence[dict[str, Any]]) -> np.ndarray:
@@ -35,9 +42,11 @@ def fell(rows: Sequence[dict[str, Any]]) -> np.ndarray:
 
 
 def fall_stats(rows: Sequence[dict[str, Any]]) -> dict[str, float]:
-    """``COLUMNS`` of one run: its falls, the longest stretch of falls in a row, the evaluation it
-    began at (0 if none) and how many of its steps ended outside the safe area."""
+    """``COLUMNS`` of one run: its falls and those of them that collided (0 in older logs, where a
+    fall that collided counts as a collision), the longest stretch of falls in a row, the
+    evaluation it began at (0 if none) and how many of its steps ended outside the safe area."""
     down = fell(rows)
+    collided = np.array([row["collided"] for row in rows], dtype=bool)
     longest, start, run = 0, 0, 0
     for i, d in enumerate(down):
         run = run + 1 if d else 0
@@ -46,6 +55,7 @@ def fall_stats(rows: Sequence[dict[str, Any]]) -> dict[str, float]:
     outside = sum(row["end_distance"] <= 0.0 for row in rows[start : start + longest])
     return {
         "falls": float(down.sum()),
+        "collided_falls": float((down & collided).sum()),
         "longest_stretch": float(longest),
         "stretch_from": float(rows[start]["evaluation"]) if longest else 0.0,
         "stretch_steps_outside": float(outside),
@@ -57,10 +67,9 @@ def main() -> None:
     parser.add_argument("--stretch", type=int, default=50, help="list the runs with at least this many falls in a row")
     args = parser.parse_args()
     lines = [
-        f"Falls (invalid behaviours without a collision or a NaN) in {args.sweep.name} to evaluation {args.budget:,}",
         "",
-        f"| variant | runs | falls (all runs) | runs with {args.stretch}+ in a row: seed (from evaluation, falls in a row, of them outside) |",
-        "| --- | --- | --- | --- |",
+        f"| variant | runs | falls (all runs) | of them collided | runs with {args.stretch}+ in a row: seed (from evaluation, falls in a row, of them outside) |",
+        "| --- | --- | --- | --- | --- |",
     ]
     args.results.mkdir(parents=True, exist_ok=True)
     with open(args.results / f"falls{args.tag}.csv", "w", newline="") as fh:
@@ -68,7 +77,8 @@ def main() -> None:
         writer.writerow(["variant", "seed", *COLUMNS])
         for variant in sweep_variants(args.sweep):
             dirs = seed_runs(args.sweep / variant)
-            stats = [fall_stats(metrics_to_budget(d, args.budget)) for d in dirs]
+            logs = [metrics_to_budget(d, args.budget) for d in dirs]
+            stats = [fall_stats(rows) for rows in logs]
             for d, s in zip(dirs, stats):
                 writer.writerow([variant, seed_of(d), *(int(s[k]) for k in COLUMNS)])
             down = [
@@ -76,7 +86,9 @@ def main() -> None:
                 for d, s in zip(dirs, stats)
                 if s["longest_stretch"] >= args.stretch
             ]
-            lines.append(f"| {variant} | {len(dirs)} | {int(sum(s['falls'] for s in stats)):,} | {', '.join(down) or 'none'} |")
+            total = {k: f"{int(sum(s[k] for s in stats)):,}" for k in ("falls", "collided_falls")}
+            lines.append(f"| {variant} | {len(dirs)} | {total['falls']} | {total['collided_falls']} | {', '.join(down) or 'none'} |")
+    lines.insert(0, f"Falls ({definition(logs[0])}) in {args.sweep.name} to evaluation {args.budget:,}")
     write_table(args, "falls", lines)
 
 

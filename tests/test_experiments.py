@@ -505,9 +505,9 @@ def test_fallback_depletion_accounts_for_every_selection_and_fallback_of_real_ru
     assert bad.returncode == 2 and "rise strictly from 0" in bad.stderr
 
 
-def test_falls_are_invalid_steps_without_a_collision_or_a_nan_and_the_longest_stretch_is_found(monkeypatch):
+def test_falls_are_logged_or_invalid_steps_without_a_collision_or_a_nan_and_the_longest_stretch_is_found(monkeypatch):
     monkeypatch.syspath_prepend(str(EXPERIMENTS))
-    from falls import fall_stats, fell
+    from falls import definition, fall_stats, fell
 
     # 2 collided, 3 went NaN (the count rises), 4-5 and 7-9 fell; 8 and 9 ended outside
     valid = [True, False, False, False, False, True, False, False, False, True]
@@ -516,10 +516,12 @@ def test_falls_are_invalid_steps_without_a_collision_or_a_nan_and_the_longest_st
         for e, v in zip(range(1, 11), valid)
     ]
     assert fell(rows).tolist() == [False, False, False, True, True, False, True, True, True, False]
-    assert fall_stats(rows) == {"falls": 5.0, "longest_stretch": 3.0, "stretch_from": 7.0, "stretch_steps_outside": 2.0}
-    assert fall_stats(rows[:3]) == {"falls": 0.0, "longest_stretch": 0.0, "stretch_from": 0.0, "stretch_steps_outside": 0.0}
-    logged = [{**row, "fell": e in (4, 9)} for e, row in enumerate(rows, 1)]  # a log with the loop's own column
-    assert fell(logged).tolist() == [e in (4, 9) for e in range(1, 11)]
+    assert fall_stats(rows) == {"falls": 5.0, "collided_falls": 0.0, "longest_stretch": 3.0, "stretch_from": 7.0, "stretch_steps_outside": 2.0}
+    assert fall_stats(rows[:3]) == {"falls": 0.0, "collided_falls": 0.0, "longest_stretch": 0.0, "stretch_from": 0.0, "stretch_steps_outside": 0.0}
+    logged = [{**row, "fell": e in (2, 4, 9)} for e, row in enumerate(rows, 1)]  # the loop's own column: 2 collided and fell
+    assert fell(logged).tolist() == [e in (2, 4, 9) for e in range(1, 11)]
+    assert fall_stats(logged)["collided_falls"] == 1.0
+    assert "collision or a NaN" in definition(rows) and "with or without a collision" in definition(logged)
 
 
 def test_tables_read_a_longer_run_at_the_budget(monkeypatch, tmp_path):
