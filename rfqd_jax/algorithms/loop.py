@@ -275,14 +275,16 @@ def _record(
     disagreement: Array,
     archivable: Array,
     arena: arenas.Arena,
+    candidate_mask: Array,
     model_step: int,
 ) -> tuple[Ledger, dict[str, Array]]:
-    """:func:`record` and the archive summary in one dispatch, for one host read of the outputs.
+    """:func:`record`, the archive summary and the () count of ``candidate_mask`` (K,) (what the
+    step left in the candidate buffer) in one dispatch, for one host read of the outputs.
 
     ``ledger`` is donated: the replay buffer and the archive are updated in place, not copied.
     """
     ledger, out = record(ledger, params, result, disagreement, archivable, arena, model_step)
-    return ledger, {**out, **_archive_summary(ledger.real)}
+    return ledger, {**out, **_archive_summary(ledger.real), "candidates": jnp.sum(candidate_mask)}
 
 
 def rescore(arrays: LoopArrays, setup: ImaginationSetup) -> CandidateBuffer:
@@ -340,6 +342,7 @@ def log_row(mode: str, out: dict[str, np.ndarray], reset: bool, counters: Counte
     )
     # The summary's keys in sorted order, as the values of a jitted dict come back.
     row.update({k: float(out[k]) for k in ("coverage", "max_fitness", "num_filled", "qd_score")})
+    row["candidates"] = int(out["candidates"])
     row.update(counters.as_dict())
     return row
 
@@ -482,7 +485,8 @@ class Runner:
         params, disagreement, mode, archivable = self._choose(pose, keys)
         result = self.world.execute(params)
         ledger, out = _record(
-            Ledger.of(self.arrays), params, result, disagreement, archivable, self.arena, cfg.model.model_step
+            Ledger.of(self.arrays), params, result, disagreement, archivable, self.arena, self.arrays.candidates.mask,
+            cfg.model.model_step,
         )
         self.arrays = ledger.into(self.arrays)
         out = jax.device_get(out)  # one host read of every scalar the counters and the row need

@@ -220,9 +220,10 @@ def _candidate_choice(
 
 @partial(jax.jit, static_argnames="model_step", donate_argnums=0)
 def _record(
-    ledger: Ledger, choice: Choice, result: BehaviourResult, arena: arenas.Arena, model_step: int
+    ledger: Ledger, choice: Choice, result: BehaviourResult, arena: arenas.Arena, candidate_mask: Array, model_step: int
 ) -> tuple[Ledger, dict[str, Array]]:
-    """``loop.record`` per seed (recovery moves not archivable), then each seed's archive summary.
+    """``loop.record`` per seed (recovery moves not archivable), each seed's archive summary and
+    the count of its ``candidate_mask`` row (S, K): what the step left in its candidate buffer.
 
     ``ledger`` is donated: the replay buffers and archives are updated in place, not copied.
 
@@ -235,7 +236,8 @@ def _record(
 
     ledger, out = jax.vmap(one)(ledger, choice, result, arena)
     # Seed by seed: a vmapped sum over the cells rounds differently from the sequential one.
-    return ledger, {**out, **jax.lax.map(_archive_summary, ledger.real)}
+    summary = jax.lax.map(_archive_summary, ledger.real)
+    return ledger, {**out, **summary, "candidates": jnp.sum(candidate_mask, axis=1)}
 
 
 @partial(jax.jit, static_argnames="setup")
@@ -405,7 +407,9 @@ class BatchedRunner:
         keys = _step_keys(self.arrays.key, self.evaluation)
         choice = self._choose(self.world.poses(), keys)
         result = self.world.execute(choice.params)
-        ledger, recorded = _record(Ledger.of(self.arrays), choice, result, self.arena, cfg.model.model_step)
+        ledger, recorded = _record(
+            Ledger.of(self.arrays), choice, result, self.arena, self.arrays.candidates.mask, cfg.model.model_step
+        )
         self.arrays = ledger.into(self.arrays)
         out = jax.device_get({**recorded, "mode": choice.mode, "fallback": choice.fallback})
         reset = self._count(out)

@@ -3,6 +3,7 @@
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -50,6 +51,23 @@ def test_runs_are_reproducible_and_counters_consistent():
     assert last["added_new"] == last["num_filled"]
     assert {r["mode"] for r in rows[0][:20]} == {"random"}
     assert {r["mode"] for r in rows[0][20:]} <= {"candidate", "recovery", "variation"}
+
+
+def test_the_log_counts_the_candidates_left_in_the_buffer():
+    """Each candidate step takes one gait from the buffer, a refill fills it again; the last row
+    holds what the runner's buffer holds."""
+    runner = _runner("rf_qd", "loop.budget=40", "loop.random_init=20", "loop.retrain_every=10")
+    rows = [runner.step() for _ in range(40)]
+    assert all(r["candidates"] == 0 for r in rows[:20])
+    taken = 0
+    for before, row in zip(rows[19:], rows[20:]):
+        if row["mode"] == "candidate" and row["refills"] == before["refills"] and row["fallback_refills"] == before["fallback_refills"]:
+            assert row["candidates"] == before["candidates"] - 1
+            taken += 1
+        elif row["mode"] == "recovery":
+            assert row["candidates"] == before["candidates"]
+    assert taken >= 5 and max(r["candidates"] for r in rows) > 1
+    assert rows[-1]["candidates"] == int(jnp.sum(runner.arrays.candidates.mask))
 
 
 def test_no_recompilation_inside_the_loop():
