@@ -12,8 +12,9 @@ groups a sweep's fallbacks (``<sweep>/<variant>/seed<s>/``, over evaluations ``(
    outside (where a fallback is most needed and fails);
 3. how far a fallback moved the robot (m).
 
-The log does not hold the buffer's size, and refills fill it to different sizes, so the count
-of selections since the refill is the measure of how spent it is. With
+Logs before the ``candidates`` column (the gaits left in the buffer after each choice) do not
+hold the buffer's size, and refills fill it to different sizes, so the count of selections
+since the refill is the measure of how spent it is. With
 ``selection.refill_on_fallback`` every fallback comes right after a refill (group 0); where
 that refill found nothing new the old buffer stays, and is counted from 0 here all the same.
 
