@@ -483,7 +483,7 @@ def test_fallback_depletion_groups_fallbacks_by_selections_since_the_buffers_ref
 def test_fallback_depletion_accounts_for_every_selection_and_fallback_of_real_runs(per_seed_sweep, monkeypatch):
     monkeypatch.syspath_prepend(str(EXPERIMENTS))
     from common import fallback_steps, metrics
-    from fallback_depletion import group_stats
+    from fallback_depletion import buffer_sizes, group_stats
 
     runs = per_seed_sweep / "runs" / "table1_t"
 
@@ -497,12 +497,20 @@ def test_fallback_depletion_accounts_for_every_selection_and_fallback_of_real_ru
     assert all(f"| {v} | 2 | {g} |" in table for v in ("da_qd", "rf_qd", "vanilla_qd") for g in ("0-1", "2+"))
     for log in sorted(runs.rglob("metrics.csv")):
         rows = metrics(log.parent, 10)
-        stats = group_stats(rows, 0, 0.5, [0, 2])  # the groups split every selection and every fallback
-        assert sum(s["fallbacks"] for s in stats) == rows[-1]["fallbacks"]
         selected = [r["mode"] == "candidate" or fb for r, fb in zip(rows, fallback_steps(rows))]
-        assert sum(s["selections"] for s in stats) == sum(selected)
+        for measure in ("since_refill", "buffer"):  # the groups split every selection and every fallback
+            stats = group_stats(rows, 0, 0.5, [0, 2], measure)
+            assert sum(s["fallbacks"] for s in stats) == rows[-1]["fallbacks"]
+            assert sum(s["selections"] for s in stats) == sum(selected)
+        sizes = buffer_sizes(rows)
+        assert all(size >= 1 for size, chose in zip(sizes, selected) if chose)  # a selection had a candidate to take
+    assert depletion("0", "2", "--measure", "buffer").returncode == 0
+    assert "| candidates in the buffer |" in (per_seed_sweep / "results" / "fallback_depletion_t.md").read_text()
     bad = depletion("1", "3")
     assert bad.returncode == 2 and "rise strictly from 0" in bad.stderr
+    older = [{k: v for k, v in row.items() if k != "candidates"} for row in rows]
+    with pytest.raises(ValueError, match="no candidates column"):
+        buffer_sizes(older)
 
 
 def test_falls_are_logged_or_invalid_steps_without_a_collision_or_a_nan_and_the_longest_stretch_is_found(monkeypatch):
