@@ -3,9 +3,10 @@
 rfqd_jax, imported first, sets the CPU scheduler flag that avoids a known XLA CPU hang with
 vmapped MJX (subprocesses inherit it). Every compiled program goes to the persistent cache,
 however quick to compile, so the suite's many processes (xdist workers, CLI and experiment
-subprocesses) compile each program once. Tests are handed to the workers one by one (modules
-that share a module fixture as one group), the slow ones first, so that the two workers of a
-CI machine finish together.
+subprocesses) compile each program once. Tests are handed to the workers one by one (the
+tests of a module that use its module fixtures as one group, so that the fixture is built once;
+the module's other tests go where a worker is free), the slow ones first, so that the two
+workers of a CI machine finish together.
 """
 
 import importlib
@@ -19,6 +20,15 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 importlib.import_module("rfqd_jax")  # before any test module imports mujoco: it picks the headless GL backend
 
 
+def _uses_a_module_fixture(item: pytest.Item) -> bool:
+    """Whether ``item`` requests (directly or through another fixture) a module-scoped fixture."""
+    defs = getattr(item, "_fixtureinfo", None)
+    return defs is not None and any(d[-1].scope == "module" for d in defs.name2fixturedefs.values())
+
+
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Slow tests first (a stable sort: otherwise in collection order)."""
+    """Tests sharing a module fixture in one xdist group; slow tests first (a stable sort)."""
+    for item in items:
+        if _uses_a_module_fixture(item):
+            item.add_marker(pytest.mark.xdist_group(item.module.__name__))
     items.sort(key=lambda item: item.get_closest_marker("slow") is None)

@@ -11,8 +11,6 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = pytest.mark.xdist_group("experiments")  # its module fixture is built once, on one worker
-
 EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
 TINY = [
     "loop.random_init=6", "loop.retrain_every=6", "model.hidden_sizes=[16,16]", "model.model_step=10",

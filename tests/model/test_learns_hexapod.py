@@ -37,7 +37,7 @@ CONFIG = ModelConfig(
     replay_capacity=NUM_TRAIN * 300 // 5,
 )
 SEED = 1
-pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("learns_hexapod")]  # the module fixture is built once, on one worker
+pytestmark = pytest.mark.slow
 
 
 def collect(world: MujocoWorld, params: np.ndarray) -> BehaviourResult:

@@ -27,8 +27,6 @@ from rfqd_jax.qd import (
 
 from tests.helpers import count_compiles
 
-pytestmark = pytest.mark.xdist_group("map_elites")  # its module fixture is built once, on one worker
-
 GENES = 36
 
 

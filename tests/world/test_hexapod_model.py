@@ -11,8 +11,6 @@ from rfqd_jax.world.mujoco_world import MujocoWorld
 from rfqd_jax.world.scene import build_scene
 from tests.helpers import tripod_params
 
-pytestmark = pytest.mark.xdist_group("hexapod_model")  # its module fixture is built once, on one worker
-
 
 @pytest.fixture(scope="module")
 def world() -> MujocoWorld:
