@@ -173,6 +173,9 @@ def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namesp
 
     Seed ``s`` of a variant runs in ``RUNS/CONFIG{tag}/VARIANT/seed<s>/`` either alone or, with
     ``--batched``, in one process with the variant's other seeds (the same files either way).
+    The pool takes the runs seed by seed (seed 0 of every variant, then seed 1, ...): with a
+    cold compilation cache its workers then compile different variants' programs at once, not
+    the same ones twice, and a sweep stopped early has run about as many seeds of each variant.
     """
     from rfqd_jax.run_log import read_seeds, seed_dir
 
@@ -204,7 +207,7 @@ def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namesp
 
     failed: list[str] = []
     with _worker_pool(args.jobs) as submit:
-        submitted = {key: submit(*job) for key, job in jobs.items()}
+        submitted = {key: submit(*jobs[key]) for key in sorted(jobs, key=lambda key: key[1][0])}
         for (name, job_seeds), fut in submitted.items():
             which = f"{name} seed{'s' if len(job_seeds) > 1 else ''} {', '.join(map(str, job_seeds))}"
             try:
