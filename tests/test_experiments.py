@@ -114,6 +114,38 @@ def test_a_subset_flag_keeps_the_order_given_and_each_name_once(monkeypatch, cap
     assert "no such constraint hard; allowed: minimal, soft, contextual" in capsys.readouterr().err
 
 
+def test_the_pool_takes_the_runs_seed_by_seed_across_variants(tmp_path, monkeypatch):
+    """``run_grid`` hands seed 0 of every variant to the pool before any seed 1 (batched jobs per variant)."""
+    import argparse
+    import concurrent.futures as futures
+    import contextlib
+
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    import common
+
+    submitted = []
+
+    @contextlib.contextmanager
+    def recording_pool(jobs):
+        def submit(job, *args):
+            submitted.append(Path(args[-1] if job is common._run_one else args[-2]).relative_to(tmp_path / "runs" / "table1_t"))
+            done = futures.Future()
+            done.set_result(None)
+            return done
+
+        yield submit
+
+    monkeypatch.setattr(common, "_worker_pool", recording_pool)
+    variants = {"vanilla_qd": [], "da_qd": [], "rf_qd": []}
+    for batched in (False, True):
+        submitted.clear()
+        args = argparse.Namespace(run_only=None, seeds=2, runs=tmp_path / "runs", tag="_t", overrides=[], budget=10,
+                                  batched=batched, jobs=2, results=tmp_path / "results")
+        common.run_grid(Path("configs/table1.yaml"), variants, args)
+        expected = [Path(v, f"seed{s}") for s in (0, 1) for v in variants] if not batched else [Path(v) for v in variants]
+        assert submitted == expected
+
+
 def test_the_disagreement_curve_averages_only_steps_that_carry_one(monkeypatch):
     """Zeros (steps without a candidate) and the convolution's padding do not pull the mean down."""
     monkeypatch.syspath_prepend(str(EXPERIMENTS))
