@@ -11,12 +11,9 @@ from pathlib import Path
 
 import pytest
 
+from tests.test_checkpoint import TINY
+
 EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
-TINY = [
-    "loop.random_init=6", "loop.retrain_every=6", "model.hidden_sizes=[16,16]", "model.model_step=10",
-    "model.max_epochs=3", "imagination.batch_size=16", "imagination.num_added=4", "imagination.max_generations=2",
-    "imagination.candidate_capacity=8",
-]
 
 
 def _sweep(script: str, tmp: Path, *args: str, timeout: float = 900) -> subprocess.CompletedProcess:
