@@ -11,6 +11,21 @@ import numpy as np
 from rfqd_jax.world.mujoco_world import MujocoWorld
 from rfqd_jax.world.seed_worlds import MjxSeedWorlds
 
+TINY = [
+    "model.hidden_sizes=[16, 16]",
+    "model.model_step=10",
+    "model.max_epochs=4",
+    "model.replay_capacity=4000",
+    "imagination.batch_size=32",
+    "imagination.num_added=8",
+    "imagination.max_generations=4",
+    "imagination.candidate_capacity=16",
+    "loop.random_init=8",
+    "loop.retrain_every=6",
+]
+"""The small config of the runner tests (checkpoints, CLI, replications, sharding, experiment scripts):
+one list, so that their programs compile once into the persistent cache and every later process loads them."""
+
 PINNED_ROOM = [
     "arena.kind=room", "arena.room_size=4.0", "arena.num_columns=15", "arena.column_radius=0.15",
     "arena.column_clearance=0.4", "arena.beta=0.3",

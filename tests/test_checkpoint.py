@@ -11,20 +11,7 @@ from rfqd_jax.algorithms.replications import BatchedRunner
 from rfqd_jax import checkpoint
 from rfqd_jax.checkpoint import CheckpointError, RunCheckpoints
 from rfqd_jax.config import load_config
-from tests.helpers import upend
-
-TINY = [
-    "model.hidden_sizes=[16, 16]",
-    "model.model_step=10",
-    "model.max_epochs=4",
-    "model.replay_capacity=4000",
-    "imagination.batch_size=32",
-    "imagination.num_added=8",
-    "imagination.max_generations=4",
-    "imagination.candidate_capacity=16",
-    "loop.random_init=8",
-    "loop.retrain_every=6",
-]
+from tests.helpers import TINY, upend
 
 
 def _runner(*extra: str) -> Runner:

@@ -8,7 +8,7 @@ from rfqd_jax.algorithms.loop import Runner
 from rfqd_jax.config import load_config
 from rfqd_jax.evaluate import evaluate_run, main
 from rfqd_jax.run_log import save_archive, write_config
-from tests.test_checkpoint import TINY
+from tests.helpers import TINY
 
 
 def _finished_run(tmp_path):

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.test_checkpoint import TINY
+from tests.helpers import TINY
 
 EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
 

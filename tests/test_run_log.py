@@ -8,7 +8,7 @@ import pytest
 from rfqd_jax.config import load_config
 from rfqd_jax.run_log import read_metrics
 from rfqd_jax.train import run, run_batched
-from tests.test_checkpoint import TINY
+from tests.helpers import TINY
 
 NEW_COLUMN = "fallback_refills"  # a counter added after runs had been logged without it
 

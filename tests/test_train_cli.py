@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
-from tests.test_checkpoint import TINY
+from tests.helpers import TINY
 
 ENV = dict(os.environ, PYTHONUNBUFFERED="1")
 

@@ -20,8 +20,7 @@ from rfqd_jax.config import ArenaConfig, Config, ControllerConfig, ModelConfig, 
 from rfqd_jax.model.replay_buffer import init_buffer
 from rfqd_jax.model.training import init_model_state, train
 from rfqd_jax.world.scene import build_scene
-from tests.helpers import PINNED_ROOM, compile_count, still_params, tripod_params, upend, upend_mjx
-from tests.test_checkpoint import TINY
+from tests.helpers import PINNED_ROOM, TINY, compile_count, still_params, tripod_params, upend, upend_mjx
 
 SEEDS = [0, 1]
 EVALUATIONS = 30
