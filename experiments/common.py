@@ -207,7 +207,8 @@ def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namesp
 
     failed: list[str] = []
     with _worker_pool(args.jobs) as submit:
-        submitted = {key: submit(*jobs[key]) for key in sorted(jobs, key=lambda key: key[1][0])}
+        by_first_seed = sorted(jobs, key=lambda job: job[1][0])  # a stable sort: variants in order within a seed
+        submitted = {job: submit(*jobs[job]) for job in by_first_seed}
         for (name, job_seeds), fut in submitted.items():
             which = f"{name} seed{'s' if len(job_seeds) > 1 else ''} {', '.join(map(str, job_seeds))}"
             try:
