@@ -26,6 +26,9 @@ TINY = [
 """The small config of the runner tests (checkpoints, CLI, replications, sharding, experiment scripts):
 one list, so that their programs compile once into the persistent cache and every later process loads them."""
 
+SMALL_CIRCLE = ["arena.radius=0.4", "arena.reset_margin=0.15"]
+"""A small circle arena for :data:`TINY` runs: robots leave it, so RF-QD recovers and the baselines are reset."""
+
 PINNED_ROOM = [
     "arena.kind=room", "arena.room_size=4.0", "arena.num_columns=15", "arena.column_radius=0.15",
     "arena.column_clearance=0.4", "arena.beta=0.3",

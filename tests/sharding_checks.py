@@ -21,10 +21,9 @@ from rfqd_jax.algorithms.loop import Runner
 from rfqd_jax.algorithms.replications import BatchedRunner
 from rfqd_jax.config import Config, ConfigError, load_config
 from rfqd_jax.sharding import AXIS, leading_sharding, make_mesh, mesh_from_config, process_seeds, shard_leading
-from tests.helpers import TINY, compilations, compile_count
+from tests.helpers import SMALL_CIRCLE, TINY, compilations, compile_count
 
 SEEDS = [0, 1, 2, 3]
-SMALL_CIRCLE = ["arena.radius=0.4", "arena.reset_margin=0.15"]
 MODEL_FIELDS = {"disagreement": 3e-2}
 """Row fields that come from the model, with their relative tolerance (see :func:`check_batched_rf_qd`)."""
 

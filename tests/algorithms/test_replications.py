@@ -20,12 +20,10 @@ from rfqd_jax.config import ArenaConfig, Config, ControllerConfig, ModelConfig, 
 from rfqd_jax.model.replay_buffer import init_buffer
 from rfqd_jax.model.training import init_model_state, train
 from rfqd_jax.world.scene import build_scene
-from tests.helpers import PINNED_ROOM, TINY, compile_count, still_params, tripod_params, upend, upend_mjx
+from tests.helpers import PINNED_ROOM, SMALL_CIRCLE, TINY, compile_count, still_params, tripod_params, upend, upend_mjx
 
 SEEDS = [0, 1]
 EVALUATIONS = 30
-# A small circle: robots leave it, so RF-QD recovers and the baselines are reset.
-SMALL_CIRCLE = ["arena.radius=0.4", "arena.reset_margin=0.15"]
 # Predictions of the model: vmapped Adam steps round differently from unbatched ones in the
 # last bit, and Adam's normalised steps carry those bits up; everything else is exact.
 MODEL_FIELDS = {"disagreement": 5e-3}
