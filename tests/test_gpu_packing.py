@@ -85,3 +85,20 @@ def test_runs_brought_back_earlier_are_unpacked_and_only_the_finished_ones_kept(
     assert "unfinished, dropped" in printed and f"{runs}/rf_qd/seed1" in printed
     _bash(f"unpack_runs {tmp_path / 'nothing'} 5", tmp_path / "fresh", out)  # nothing carried: nothing made
     assert not (tmp_path / "fresh").exists()
+
+
+def test_a_snapshot_taken_while_a_log_grows_is_kept(tmp_path):
+    """The runs append to their logs while a snapshot packs them: tar reports the log changed
+    (exit 1) and the snapshot must still replace the last one, holding the rows written so far."""
+    runs, out = tmp_path / "table1_gpu", tmp_path / "out"
+    out.mkdir()
+    log = runs / "rf_qd" / "seed0" / "metrics.csv"
+    _log(log, 200_000)
+    grow = (f"(while [ ! -e {out}/stop ]; do printf '0,0\\n%.0s' {{1..200}} >> {log}; done) & writer=$!\n"
+            f"until [ \"$(wc -l < {out}/progress.txt 2>/dev/null || echo 0)\" -ge 3 ]; do sleep 0.1; done\n"
+            f"ls {out}/runs_rf_qd.tar.* > {out}/kept; touch {out}/stop; wait $writer")
+    _bash(f"start_snapshots\n{grow}\nstop_snapshots", runs, out, snapshot=0.2)
+    (tarball,) = [Path(p) for p in (out / "kept").read_text().split()]
+    with tarfile.open(tarball) as tar:
+        rows = tar.extractfile("rf_qd/seed0/metrics.csv").read().decode().splitlines()
+    assert rows[0] == "evaluation,resets" and len(rows) > 200_000

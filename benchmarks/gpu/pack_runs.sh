@@ -9,6 +9,10 @@
 # run's evaluation count to $OUT/progress.txt (the pace of the runs side by side).
 RUNS_DIR=${RUNS_DIR:-/tmp/runs/table1_gpu}
 if command -v xz >/dev/null; then pack=J ext=xz; else pack=z ext=gz; fi
+# xz in 4 MiB blocks on every core, where this xz can: one pack of 10 runs took 34 s on one core
+# of the GPU machine (session 39), time that a call's end must leave it; 2.8x faster on 2 cores here
+xz_threads="-T0 --block-size=4MiB"
+if [ $ext = xz ] && xz $xz_threads </dev/null >/dev/null 2>&1; then export XZ_OPT=${XZ_OPT:-$xz_threads}; fi
 
 pack_runs() {
   [ -d "$RUNS_DIR" ] || return 0
@@ -17,8 +21,11 @@ pack_runs() {
   for dir in "$RUNS_DIR"/*/; do
     [ -d "$dir" ] || continue  # no variant yet: the pattern itself
     variant=$(basename "$dir")
+    # the runs append to their logs meanwhile: tar then takes each log as far as it had read it and
+    # exits 1 ("file changed as we read it"), which keeps the pack; 2 and above are failures
     (cd "$RUNS_DIR" && find "$variant" \( -name metrics.csv -o -name config.yaml -o -name seeds.yaml -o -name archive.npz \) \
-      | tar c${pack}f "$OUT/runs_$variant.part" -T - && mv "$OUT/runs_$variant.part" "$OUT/runs_$variant.tar.$ext")
+      | tar c${pack}f "$OUT/runs_$variant.part" --warning=no-file-changed -T -
+     [ $? -le 1 ] && mv "$OUT/runs_$variant.part" "$OUT/runs_$variant.tar.$ext")
   done
 }
 
