@@ -24,8 +24,8 @@ from rfqd_jax.sharding import AXIS, leading_sharding, make_mesh, mesh_from_confi
 from tests.helpers import SMALL_CIRCLE, TINY, compilations, compile_count
 
 SEEDS = [0, 1, 2, 3]
-MODEL_FIELDS = {"disagreement": 3e-2}
-"""Row fields that come from the model, with their relative tolerance (see :func:`check_batched_rf_qd`)."""
+MODEL_FIELDS = {"disagreement": {"rel_tol": 3e-2}, "candidates": {"abs_tol": 1}}
+"""Row fields that come from the model, with their tolerance for :func:`math.isclose` (see :func:`check_batched_rf_qd`)."""
 
 def _config(*extra: str) -> Config:
     return load_config(overrides=TINY + SMALL_CIRCLE + list(extra))
@@ -129,7 +129,10 @@ def check_batched_rf_qd() -> None:
     differently from an unbatched one, ``tests/algorithms/test_replications.py``), and
     Adam's normalised steps carry the bits up: measured here, the largest weight difference
     is 6e-4 of the largest weight after the first training, 2e-2 after the third. So the
-    predicted disagreement is compared with a relative tolerance, everything else exactly.
+    predicted disagreement is compared with a relative tolerance, and the candidates a refill
+    leaves in the buffer give or take one (an imagined gait at the edge of a cell or of the
+    constraint goes in or not by that rounding: under jax 0.11.2 seed 3's first refill kept 11
+    on 4 devices and 10 on one, every decision still the same); everything else exactly.
     """
     extra = ("arena.beta=0.1", "loop.retrain_every=3")
     _, expected = _batched(1, 18, *extra)
@@ -143,7 +146,7 @@ def check_batched_rf_qd() -> None:
         for s, (row, ref) in enumerate(zip(got, want)):
             for key, value in ref.items():
                 if key in MODEL_FIELDS:
-                    assert math.isclose(row[key], value, rel_tol=MODEL_FIELDS[key]), (evaluation, s, key, row[key], value)
+                    assert math.isclose(row[key], value, **MODEL_FIELDS[key]), (evaluation, s, key, row[key], value)
                 else:
                     assert row[key] == value, (evaluation, s, key, row[key], value)
     modes = {r["mode"] for rs in rows for r in rs}
@@ -184,7 +187,9 @@ def check_sequential_mjx() -> None:
     runner = Runner(_config("world.backend=mjx", "arena.beta=0.1", "parallel.devices=4"))
     rows = [runner.step() for _ in range(10)]
     modes = [r["mode"] for r in rows]
-    assert modes[:9] == ["random"] * 8 + ["candidate"] and runner.counters.refills >= 1
+    # after the 8 random gaits a refill, and the first step after them may be a recovery move:
+    # under jax 0.11.2 the 8th gait ends 0.097 m inside the border, within arena.beta = 0.1 of it
+    assert modes[:8] == ["random"] * 8 and "candidate" in modes[8:] and runner.counters.refills >= 1
     assert compilations(loop._record) == 1
     assert runner.arrays.real.genotypes.sharding == runner.placement
     assert all(math.isfinite(r["x"]) for r in rows)
