@@ -94,7 +94,7 @@ def test_a_snapshot_taken_while_a_log_grows_is_kept(tmp_path):
     out.mkdir()
     log = runs / "rf_qd" / "seed0" / "metrics.csv"
     _log(log, 200_000)
-    grow = (f"(while [ ! -e {out}/stop ]; do printf '0,0\\n%.0s' {{1..200}} >> {log}; done) & writer=$!\n"
+    grow = (f"(while [ ! -e {out}/stop ]; do printf '0,0\\n%.0s' {{1..200}} >> {log}; sleep 0.01; done) & writer=$!\n"
             f"until [ \"$(wc -l < {out}/progress.txt 2>/dev/null || echo 0)\" -ge 3 ]; do sleep 0.1; done\n"
             f"ls {out}/runs_rf_qd.tar.* > {out}/kept; touch {out}/stop; wait $writer")
     _bash(f"start_snapshots\n{grow}\nstop_snapshots", runs, out, snapshot=0.2)
