@@ -2,6 +2,7 @@
 
 import collections
 import contextlib
+import math
 from collections.abc import Callable, Iterator
 
 import jax
@@ -35,6 +36,16 @@ PINNED_ROOM = [
 ]
 """The rooms experiment's 15 columns: seed 0's layout pins its robot after two random gaits, and
 from then on every recovery move collides (experiments/RESULTS.md, rooms at 1,000 evaluations)."""
+
+def assert_row_matches(row: dict, expected: dict, tolerances: dict[str, dict[str, float]], where: tuple) -> None:
+    """Every field of the logged ``row`` equals ``expected``'s, except those in ``tolerances``
+    (field -> :func:`math.isclose` keyword arguments: the model's outputs); ``where`` names the row."""
+    for key, value in expected.items():
+        if key in tolerances:
+            assert math.isclose(row[key], value, **tolerances[key]), (*where, key, row[key], value)
+        else:
+            assert row[key] == value, (*where, key, row[key], value)
+
 
 _COMPILES = {"count": 0}
 _EVENTS = ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/backend_compile_duration")

@@ -21,7 +21,7 @@ from rfqd_jax.algorithms.loop import Runner
 from rfqd_jax.algorithms.replications import BatchedRunner
 from rfqd_jax.config import Config, ConfigError, load_config
 from rfqd_jax.sharding import AXIS, leading_sharding, make_mesh, mesh_from_config, process_seeds, shard_leading
-from tests.helpers import SMALL_CIRCLE, TINY, compilations, compile_count
+from tests.helpers import SMALL_CIRCLE, TINY, assert_row_matches, compilations, compile_count
 
 SEEDS = [0, 1, 2, 3]
 MODEL_FIELDS = {"disagreement": {"rel_tol": 3e-2}, "candidates": {"abs_tol": 1}}
@@ -144,11 +144,7 @@ def check_batched_rf_qd() -> None:
     _assert_sharded_runner(runner)
     for evaluation, (got, want) in enumerate(zip(rows, expected)):
         for s, (row, ref) in enumerate(zip(got, want)):
-            for key, value in ref.items():
-                if key in MODEL_FIELDS:
-                    assert math.isclose(row[key], value, **MODEL_FIELDS[key]), (evaluation, s, key, row[key], value)
-                else:
-                    assert row[key] == value, (evaluation, s, key, row[key], value)
+            assert_row_matches(row, ref, MODEL_FIELDS, (evaluation, s))
     modes = {r["mode"] for rs in rows for r in rs}
     assert {"random", "candidate", "recovery"} <= modes, modes
 

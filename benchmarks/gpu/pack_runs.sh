@@ -8,11 +8,14 @@
 # beside and then renamed, so a stop mid-pack leaves the last whole one; each pack appends every
 # run's evaluation count to $OUT/progress.txt (the pace of the runs side by side).
 RUNS_DIR=${RUNS_DIR:-/tmp/runs/table1_gpu}
-if command -v xz >/dev/null; then pack=J ext=xz; else pack=z ext=gz; fi
 # xz in 4 MiB blocks on every core, where this xz can: one pack of 10 runs took 34 s on one core
 # of the GPU machine (session 39), time that a call's end must leave it; 2.8x faster on 2 cores here
-xz_threads="-T0 --block-size=4MiB"
-if [ $ext = xz ] && xz $xz_threads </dev/null >/dev/null 2>&1; then export XZ_OPT=${XZ_OPT:-$xz_threads}; fi
+if command -v xz >/dev/null; then
+  pack=J ext=xz
+  xz -T0 --block-size=4MiB </dev/null >/dev/null 2>&1 && export XZ_OPT=${XZ_OPT:--T0 --block-size=4MiB}
+else
+  pack=z ext=gz
+fi
 
 pack_runs() {
   [ -d "$RUNS_DIR" ] || return 0

@@ -1,6 +1,5 @@
 """Replications as a batch axis: a batched run of S seeds equals S sequential runs."""
 
-import math
 from dataclasses import replace
 
 import jax
@@ -20,13 +19,13 @@ from rfqd_jax.config import ArenaConfig, Config, ControllerConfig, ModelConfig, 
 from rfqd_jax.model.replay_buffer import init_buffer
 from rfqd_jax.model.training import init_model_state, train
 from rfqd_jax.world.scene import build_scene
-from tests.helpers import PINNED_ROOM, SMALL_CIRCLE, TINY, compile_count, still_params, tripod_params, upend, upend_mjx
+from tests.helpers import PINNED_ROOM, SMALL_CIRCLE, TINY, assert_row_matches, compile_count, still_params, tripod_params, upend, upend_mjx
 
 SEEDS = [0, 1]
 EVALUATIONS = 30
 # Predictions of the model: vmapped Adam steps round differently from unbatched ones in the
 # last bit, and Adam's normalised steps carry those bits up; everything else is exact.
-MODEL_FIELDS = {"disagreement": 5e-3}
+MODEL_FIELDS = {"disagreement": {"rel_tol": 5e-3}}
 BACKEND_TOLERANCE_M = 0.01
 # A room with one seeded column per seed, as in tests/sharding_checks.check_batched_mjx.
 ROOM = ["arena.kind=room", "arena.num_columns=1"]
@@ -48,11 +47,7 @@ def _assert_same_rows(batched: list[list[dict]], sequential: list[list[dict]]) -
             assert row.pop("seed") == SEEDS[s]
             expected = sequential[s][evaluation]
             assert row.keys() == expected.keys()
-            for key, value in expected.items():
-                if key in MODEL_FIELDS:
-                    assert math.isclose(row[key], value, rel_tol=MODEL_FIELDS[key]), (evaluation, s, key)
-                else:
-                    assert row[key] == value, (evaluation, s, key, row[key], value)
+            assert_row_matches(row, expected, MODEL_FIELDS, (evaluation, s))
 
 
 def _assert_same_archives(batched: BatchedRunner, runners: list[Runner]) -> None:
