@@ -87,6 +87,32 @@ def test_runs_brought_back_earlier_are_unpacked_and_only_the_finished_ones_kept(
     assert not (tmp_path / "fresh").exists()
 
 
+def test_a_run_this_machine_holds_already_is_kept_over_an_older_carried_copy(tmp_path):
+    """A later call on the same warm machine: the committed tarball is older than the machine's
+    runs (it was packed from them mid-run), so it must neither shorten nor drop them, nor delete
+    the checkpoints they resume from; seeds the machine lacks are still carried in."""
+    made, out, carried = tmp_path / "earlier", tmp_path / "out", tmp_path / "gpu_runs"
+    for d in (out, carried):
+        d.mkdir()
+    for seed in (0, 1):
+        _log(made / "rf_qd" / f"seed{seed}" / "metrics.csv", 5 if seed == 0 else 3)
+        (made / "rf_qd" / f"seed{seed}" / "archive.npz").write_bytes(b"npz")
+    _bash("pack_runs", made, out)
+    (tarball,) = out.glob("runs_rf_qd.tar.*")
+    tarball.rename(carried / tarball.name)
+    runs = tmp_path / "table1_gpu"
+    _log(runs / "rf_qd" / "seed1" / "metrics.csv", 5)  # further along here, and finished
+    (runs / "rf_qd" / "seed1" / "archive.npz").write_bytes(b"npz")
+    _log(runs / "rf_qd" / "seed2" / "metrics.csv", 4)  # under way here, resumable, not in the tarball
+    (runs / "rf_qd" / "seed2" / "checkpoints" / "500").mkdir(parents=True)
+    printed = _bash(f"unpack_runs {carried} 5", runs, out)
+    assert sorted(p.name for p in (runs / "rf_qd").iterdir()) == ["seed0", "seed1", "seed2"]
+    assert (runs / "rf_qd" / "seed1" / "metrics.csv").read_text().splitlines()[-1] == "5,0"
+    assert (runs / "rf_qd" / "seed2" / "checkpoints" / "500").is_dir()
+    assert f"on this machine already, kept: {runs}/rf_qd/seed1" in printed
+    assert f"carried, finished: {runs}/rf_qd/seed0" in printed
+
+
 def test_a_snapshot_taken_while_a_log_grows_is_kept(tmp_path):
     """The runs append to their logs while a snapshot packs them: tar reports the log changed
     (exit 1) and the snapshot must still replace the last one, holding the rows written so far."""

@@ -36,23 +36,34 @@ pack_runs() {
 # in DIR (experiments/gpu_runs/), into $RUNS_DIR, keeping the runs finished at BUDGET: the
 # scripts skip those, so the seeds of a variant can be made over several sessions (5 in one
 # call, the other 5 in a later one). An unfinished run is dropped: no checkpoint of it came back.
+# A run this machine already holds (a warm machine, an earlier call of this session) stays as it
+# is: the tarballs were packed from it, so it is as far along, and its checkpoints let it go on
+# (session 40: a committed, older tarball unpacked over five finished runs and dropped them).
 unpack_runs() {
-  local f
+  local f carried
+  carried=$(mktemp -d)
   for f in "$1"/runs_*.tar.*; do
-    [ -e "$f" ] || continue
-    mkdir -p "$RUNS_DIR" && tar xf "$f" -C "$RUNS_DIR"
+    [ -e "$f" ] && tar xf "$f" -C "$carried"
   done
-  [ -d "$RUNS_DIR" ] || return 0
   python3 -c "
 import shutil, sys
 from pathlib import Path
 sys.path.insert(0, 'experiments')
 from common import finished
-for run in sorted(Path(sys.argv[1]).glob('*/seed*')):
-    keep = finished(run, int(sys.argv[2]))
-    print(('carried, finished: ' if keep else 'carried, unfinished, dropped: ') + str(run))
-    keep or shutil.rmtree(run)
-" "$RUNS_DIR" "$2"
+carried, runs_dir, budget = Path(sys.argv[1]), Path(sys.argv[2]), int(sys.argv[3])
+for path in sorted(carried.glob('*/*')):  # seed directories, and a batch's seeds.yaml and config.yaml
+    here = runs_dir / path.relative_to(carried)
+    if path.is_dir():
+        keep = not here.exists() and finished(path, budget)
+        print(('on this machine already, kept: ' if here.exists() else
+               'carried, finished: ' if keep else 'carried, unfinished, dropped: ') + str(here))
+    else:
+        keep = not here.exists()
+    if keep:
+        here.parent.mkdir(parents=True, exist_ok=True)
+        shutil.move(path, here)
+" "$carried" "$RUNS_DIR" "$2"
+  rm -rf "$carried"
 }
 
 # a pack every SNAPSHOT s (default 60) in the background; TERM ends the loop between packs (a
