@@ -15,6 +15,8 @@
 # $OUT/progress.txt each run's evaluations at every snapshot. Runs an earlier call brought back
 # and that are committed under RUNS_IN (default experiments/gpu_runs/, runs_<variant>.tar.*) are
 # unpacked first; those finished at the last of BUDGETS are skipped (pack_runs.sh, unpack_runs).
+# A call carries at most 64 MiB (the tree and .whl/, 32.5 MB): ~3 variants' tarballs at 10,000 fit;
+# once a sweep is done, its tarballs leave the tree (session 40: Table 1's are in commit a8429ed).
 source benchmarks/gpu/prelude.sh
 export XLA_PYTHON_CLIENT_PREALLOCATE=false
 # every budget starts its runs' processes again: a shared compilation cache spares them (and a
