@@ -23,6 +23,27 @@ def _log(path: Path, rows: int) -> None:
     path.write_text("evaluation,resets\n" + "".join(f"{e},0\n" for e in range(1, rows + 1)))
 
 
+def _run(run_dir: Path, rows: int, archive: bool = True) -> None:
+    """A run's files as the scripts leave them: its log of ``rows`` evaluations, and its archive once it stopped."""
+    _log(run_dir / "metrics.csv", rows)
+    if archive:
+        (run_dir / "archive.npz").write_bytes(b"npz")
+
+
+def _committed(tmp_path: Path, seeds: list[tuple[int, int, bool]]) -> tuple[Path, Path, Path]:
+    """RF-QD runs (seed, rows, archive) made in an earlier call under ``earlier/``, its pack moved
+    into ``gpu_runs/`` as a later call finds it committed; returns (earlier, out, gpu_runs)."""
+    made, out, carried = tmp_path / "earlier", tmp_path / "out", tmp_path / "gpu_runs"
+    for d in (out, carried):
+        d.mkdir()
+    for seed, rows, archive in seeds:
+        _run(made / "rf_qd" / f"seed{seed}", rows, archive)
+    _bash("pack_runs", made, out)
+    (tarball,) = out.glob("runs_rf_qd.tar.*")
+    tarball.rename(carried / tarball.name)
+    return made, out, carried
+
+
 def _members(tarball: Path) -> set[str]:
     with tarfile.open(tarball) as tar:
         return {m.name for m in tar.getmembers() if m.isfile()}
@@ -68,16 +89,7 @@ def test_no_runs_yet_packs_nothing(tmp_path):
 def test_runs_brought_back_earlier_are_unpacked_and_only_the_finished_ones_kept(tmp_path):
     """Seeds made in one session, committed as its tarball, are skipped by a later call; a run the
     time limit stopped (an archive, too few rows) or killed (no archive) is dropped to start again."""
-    made, out, carried = tmp_path / "earlier", tmp_path / "out", tmp_path / "gpu_runs"
-    for d in (out, carried):
-        d.mkdir()
-    for seed, rows, archive in [(0, 5, True), (1, 3, True), (2, 5, False)]:
-        _log(made / "rf_qd" / f"seed{seed}" / "metrics.csv", rows)
-        if archive:
-            (made / "rf_qd" / f"seed{seed}" / "archive.npz").write_bytes(b"npz")
-    _bash("pack_runs", made, out)
-    (tarball,) = out.glob("runs_rf_qd.tar.*")
-    tarball.rename(carried / tarball.name)
+    made, out, carried = _committed(tmp_path, [(0, 5, True), (1, 3, True), (2, 5, False)])
     runs = tmp_path / "table1_gpu"
     printed = _bash(f"unpack_runs {carried} 5", runs, out)
     assert sorted(p.name for p in (runs / "rf_qd").iterdir()) == ["seed0"]
@@ -91,19 +103,10 @@ def test_a_run_this_machine_holds_already_is_kept_over_an_older_carried_copy(tmp
     """A later call on the same warm machine: the committed tarball is older than the machine's
     runs (it was packed from them mid-run), so it must neither shorten nor drop them, nor delete
     the checkpoints they resume from; seeds the machine lacks are still carried in."""
-    made, out, carried = tmp_path / "earlier", tmp_path / "out", tmp_path / "gpu_runs"
-    for d in (out, carried):
-        d.mkdir()
-    for seed in (0, 1):
-        _log(made / "rf_qd" / f"seed{seed}" / "metrics.csv", 5 if seed == 0 else 3)
-        (made / "rf_qd" / f"seed{seed}" / "archive.npz").write_bytes(b"npz")
-    _bash("pack_runs", made, out)
-    (tarball,) = out.glob("runs_rf_qd.tar.*")
-    tarball.rename(carried / tarball.name)
+    _, out, carried = _committed(tmp_path, [(0, 5, True), (1, 3, True)])
     runs = tmp_path / "table1_gpu"
-    _log(runs / "rf_qd" / "seed1" / "metrics.csv", 5)  # further along here, and finished
-    (runs / "rf_qd" / "seed1" / "archive.npz").write_bytes(b"npz")
-    _log(runs / "rf_qd" / "seed2" / "metrics.csv", 4)  # under way here, resumable, not in the tarball
+    _run(runs / "rf_qd" / "seed1", 5)  # further along here, and finished
+    _run(runs / "rf_qd" / "seed2", 4, archive=False)  # under way here, resumable, not in the tarball
     (runs / "rf_qd" / "seed2" / "checkpoints" / "500").mkdir(parents=True)
     printed = _bash(f"unpack_runs {carried} 5", runs, out)
     assert sorted(p.name for p in (runs / "rf_qd").iterdir()) == ["seed0", "seed1", "seed2"]
