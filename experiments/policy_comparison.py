@@ -11,7 +11,7 @@ the evaluations at which no candidate passed the constraint (what ``selection.fa
 how many steps outside the safe region were such fallback selections, the refills of the candidate
 buffer (and those made at a fallback, ``selection.refill_on_fallback``) and the final QD-score.
 ``--from-csv`` runs nothing: it makes the table and figure from the per-seed rows of earlier CSVs
-(parts of the grid run in different sessions, whose run directories are gone); each chosen
+(parts of the grid run apart, whose run directories are gone); each chosen
 configuration needs seeds 0..N-1 (``--seeds N``) among them, and a seed two files give must agree
 on the columns both have. CSVs written before the later columns existed lack them: their cells
 read ``n/a`` unless another file gives that seed's.
