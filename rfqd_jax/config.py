@@ -43,7 +43,7 @@ class WorldConfig:
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """The 36-parameter periodic controller (DESIGN.md section 1)."""
+    """The 36-parameter periodic controller (docs/design.md, "The controller")."""
 
     hip_amplitude: float = _rng(0.0, 1.5708, math.pi / 8)
     pitch_amplitude: float = _rng(0.0, 1.5708, math.pi / 4)
@@ -97,7 +97,7 @@ class VariationConfig:
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """Probabilistic ensemble dynamics model and its training (DESIGN.md section 3)."""
+    """Probabilistic ensemble dynamics model and its training (docs/design.md, "The dynamics model")."""
 
     ensemble_size: int = _rng(2, 64, 4)
     hidden_sizes: tuple[int, ...] = (500, 500)

@@ -1,4 +1,4 @@
-"""The 36-parameter periodic open-loop controller of the pexod hexapod (DESIGN.md section 1).
+"""The 36-parameter periodic open-loop controller of the pexod hexapod (docs/design.md).
 
 For leg ``i``, ``params[6i:6i+3]`` are (amplitude, phase, duty) of the hip-yaw signal and
 ``params[6i+3:6i+6]`` those of one signal shared by the two pitch joints. A signal is a

@@ -1,4 +1,4 @@
-"""Test-session settings and order.
+"""Test-suite settings and order.
 
 rfqd_jax, imported first, sets the CPU scheduler flag that avoids a known XLA CPU hang with
 vmapped MJX (subprocesses inherit it). Every compiled program goes to the persistent cache,

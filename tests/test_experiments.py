@@ -254,7 +254,7 @@ def test_policy_comparison_table_and_figure_read_every_constraint_and_prioritisa
 
 
 def test_policy_comparison_from_csv_joins_parts_run_apart_and_refuses_a_conflict_or_a_gap(tmp_path):
-    """``--from-csv``: the committed 1,000-evaluation tables of sessions 22 and 23 (their shared novelty
+    """``--from-csv``: the committed 1,000-evaluation tables of two parts of the sweep (their shared novelty
     rows agree) as one table in the flags' order; a file that contradicts a seed, a configuration
     short of ``--seeds``, or a file that is not such a CSV exits naming it and writes nothing."""
     results = EXPERIMENTS / "results"
@@ -310,7 +310,7 @@ def test_policy_comparison_from_csv_joins_parts_run_apart_and_refuses_a_conflict
 
 
 def test_mann_whitney_compares_two_per_seed_csvs_per_configuration_and_pooled(tmp_path):
-    """mann_whitney.py on the committed refill runs at 1,000 x 10 (session 28): the numbers RESULTS.md
+    """mann_whitney.py on the committed refill runs at 1,000 x 10: the numbers RESULTS.md
     quotes; columns an older CSV lacks are left out; a file that is not such a CSV exits naming it."""
     results = EXPERIMENTS / "results"
     refill, norefill = results / "policy_comparison_cpu1000_refill.csv", results / "policy_comparison_cpu1000_norefill.csv"

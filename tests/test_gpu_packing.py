@@ -1,4 +1,4 @@
-"""benchmarks/gpu/pack_runs.sh: what a GPU call brings back of its runs, also when it is cut short."""
+"""benchmarks/gpu/pack_runs.sh: what a GPU script leaves in $OUT of its runs, also when it is cut short."""
 
 import subprocess
 import sys
@@ -31,8 +31,8 @@ def _run(run_dir: Path, rows: int, archive: bool = True) -> None:
 
 
 def _committed(tmp_path: Path, seeds: list[tuple[int, int, bool]]) -> tuple[Path, Path, Path]:
-    """RF-QD runs (seed, rows, archive) made in an earlier call under ``earlier/``, its pack moved
-    into ``gpu_runs/`` as a later call finds it committed; returns (earlier, out, gpu_runs)."""
+    """RF-QD runs (seed, rows, archive) made by an earlier run of the script under ``earlier/``, its
+    pack moved into ``gpu_runs/`` as a later run finds it committed; returns (earlier, out, gpu_runs)."""
     made, out, carried = tmp_path / "earlier", tmp_path / "out", tmp_path / "gpu_runs"
     for d in (out, carried):
         d.mkdir()
@@ -87,8 +87,8 @@ def test_no_runs_yet_packs_nothing(tmp_path):
 
 
 def test_runs_brought_back_earlier_are_unpacked_and_only_the_finished_ones_kept(tmp_path):
-    """Seeds made in one session, committed as its tarball, are skipped by a later call; a run the
-    time limit stopped (an archive, too few rows) or killed (no archive) is dropped to start again."""
+    """Seeds made by one run of the script, committed as its tarball, are skipped by a later run; a
+    run the time limit stopped (an archive, too few rows) or killed (no archive) is dropped to start again."""
     made, out, carried = _committed(tmp_path, [(0, 5, True), (1, 3, True), (2, 5, False)])
     runs = tmp_path / "table1_gpu"
     printed = _bash(f"unpack_runs {carried} 5", runs, out)
@@ -100,7 +100,7 @@ def test_runs_brought_back_earlier_are_unpacked_and_only_the_finished_ones_kept(
 
 
 def test_a_run_this_machine_holds_already_is_kept_over_an_older_carried_copy(tmp_path):
-    """A later call on the same warm machine: the committed tarball is older than the machine's
+    """A later run of the script on the same machine: the committed tarball is older than the machine's
     runs (it was packed from them mid-run), so it must neither shorten nor drop them, nor delete
     the checkpoints they resume from; seeds the machine lacks are still carried in."""
     _, out, carried = _committed(tmp_path, [(0, 5, True), (1, 3, True)])

@@ -121,7 +121,7 @@ def _same_archives(a_dir, b_dir) -> None:
 @pytest.mark.parametrize("seeds", [None, [0, 1]], ids=["sequential", "batched"])
 def test_a_run_puts_the_callers_signal_handlers_back(tmp_path, seeds):
     """Inside ``run`` SIGINT/SIGTERM only ask it to stop; once it returns the caller's handlers are
-    back (a pool worker's next job, or Ctrl-C in a session, would otherwise find them swallowed)."""
+    back (a pool worker's next job, or Ctrl-C in an interactive interpreter, would otherwise find them swallowed)."""
     from rfqd_jax.config import load_config
     from rfqd_jax.train import run, run_batched
 

@@ -1,13 +1,13 @@
 """Why does the CMA ellipsoid test stall on a GPU? f after 900 generations under four variants.
 
 `tests/qd/test_cma_emitter.py::test_rotated_ellipsoid_converges_and_learns_the_inverse_hessian`
-reaches f ~ 2e-11 on the CPU but 2.6e-8 on an H100 (session 4), with its objective at full
+reaches f ~ 2e-11 on the CPU but 2.6e-8 on an H100, with its objective at full
 float32. Rounding the emitter's matmul inputs to TF32 on the CPU does NOT reproduce the stall
 (1.9e-11), so this separates the remaining suspects on the GPU: all matmuls at "highest", the
 eigendecomposition on the host CPU (float64), and the whole run on the host CPU.
 Run from the repository root: ``python benchmarks/gpu/cma_ellipsoid.py``.
 
-Answer (session 5, one H100): matmuls at "highest" 2.9e-11 / 1.8e-11 (seeds 0 / 1), host eigh
+Answer (one H100, 2026-12-13): matmuls at "highest" 2.9e-11 / 1.8e-11 (seeds 0 / 1), host eigh
 2.5e-8 / 3.6e-8, whole run on the host 1.1e-11, as in the test 2.6e-8 / 2.7e-8. So the emitter's
 own matmuls in TF32 were the cause; they now run at full float32 (``cma_emitter._matmul``), and
 "as in the test" should read like the "highest" row.

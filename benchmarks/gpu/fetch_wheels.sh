@@ -1,7 +1,7 @@
 # Run HERE, not on the GPU machine: downloads the wheels the GPU image (Python 3.12) lacks into the
 # gitignored .whl/ (mujoco, mujoco-mjx and what the package and tests import beside the image's
 # jax, flax, optax, chex, orbax) and, with `qd` as argument, .whl_qd/ (qdax and its deps, for
-# benchmarks/qd_core.py only). A fresh checkout has neither; carry them with run's `carry`.
+# benchmarks/qd_core.py only). A fresh checkout has neither; copy them to the GPU machine with the checkout.
 set -euo pipefail
 platforms="--platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 --platform manylinux_2_17_x86_64 --platform manylinux2014_x86_64 --platform manylinux1_x86_64"
 fetch() {

@@ -2,14 +2,14 @@
 # into $OUT, one file per variant, while the runs go on and once they stop.
 #
 # Each variant's logs and archives (10 seeds x 10,000 rows, ~35 MB of CSV; ~10 MB packed) go to
-# $OUT/runs_<variant>.tar.xz (.gz where xz is missing; at most 8 files of 16 MiB come back from a
-# device call): unpacked beside the other variants' runs, a later table1.py call elsewhere finds
-# the runs finished. Checkpoints stay behind (too large to bring back). Each file is written
+# $OUT/runs_<variant>.tar.xz (.gz where xz is missing): unpacked beside the other variants' runs on
+# another machine, table1.py there finds the runs finished. Checkpoints stay behind (too large to
+# copy). Each file is written
 # beside and then renamed, so a stop mid-pack leaves the last whole one; each pack appends every
 # run's evaluation count to $OUT/progress.txt (the pace of the runs side by side).
 RUNS_DIR=${RUNS_DIR:-/tmp/runs/table1_gpu}
 # xz in 4 MiB blocks on every core, where this xz can: one pack of 10 runs took 34 s on one core
-# of the GPU machine (session 39), time that a call's end must leave it; 2.8x faster on 2 cores here
+# of a 16-core GPU host, time that the end of a time-limited script must leave it; 2.8x faster on 2 cores
 if command -v xz >/dev/null; then
   pack=J ext=xz
   xz -T0 --block-size=4MiB </dev/null >/dev/null 2>&1 && export XZ_OPT=${XZ_OPT:--T0 --block-size=4MiB}
@@ -32,13 +32,13 @@ pack_runs() {
   done
 }
 
-# unpack_runs DIR BUDGET: the runs_<variant>.tar.* that an earlier call brought back, committed
+# unpack_runs DIR BUDGET: the runs_<variant>.tar.* that an earlier run of the script packed, committed
 # in DIR (experiments/gpu_runs/), into $RUNS_DIR, keeping the runs finished at BUDGET: the
-# scripts skip those, so the seeds of a variant can be made over several sessions (5 in one
-# call, the other 5 in a later one). An unfinished run is dropped: no checkpoint of it came back.
-# A run this machine already holds (a warm machine, an earlier call of this session) stays as it
-# is: the tarballs were packed from it, so it is as far along, and its checkpoints let it go on
-# (session 40: a committed, older tarball unpacked over five finished runs and dropped them).
+# scripts skip those, so the seeds of a variant can be made over several runs of the script (5 in
+# one, the other 5 in the next). An unfinished run is dropped: its checkpoints were not packed.
+# A run this machine already holds (from an earlier run of the script here) stays as it is: the
+# tarballs were packed from it, so it is as far along, and its checkpoints let it go on (an older
+# tarball unpacked over it would drop finished runs).
 unpack_runs() {
   local f carried
   carried=$(mktemp -d)

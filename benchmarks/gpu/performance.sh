@@ -1,4 +1,4 @@
-# The Performance issue's GPU measurements; results under $OUT. Name the parts to run, one call each
+# The GPU measurements of benchmarks/README.md; results under $OUT. Name the parts to run; each takes
 # at most 10 minutes: `bash performance.sh selection` (~1 min), `... pipeline` (~7 min),
 # `... replications` (~9 min: MJX compilation on the GPU took over 70 s per case on an H100),
 # `... novelty` (~1 min: the block top-k against all cells), `... model_step` (~5 min: accuracy of

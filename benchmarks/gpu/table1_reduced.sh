@@ -1,4 +1,4 @@
-# Table 1 at reduced budgets on the GPU machine, raised one after another in one call: BUDGETS
+# Table 1 at reduced budgets on the GPU machine, raised one after another in one run: BUDGETS
 # (default "3000"; e.g. "3000 10000"), JOBS (default 16 per-seed processes for the 16 host cores
 # that step the C worlds; 30 runs all of them at once, so a time limit leaves them at about the
 # same evaluation), T1 (the time limit of all of them together, default 530 s), OVERRIDES
@@ -8,19 +8,18 @@
 # SCRIPT=fallback.py RUN_ONLY=rf_qd_fallback_recovery,rf_qd_refill_on_fallback). Each budget's
 # tables and figures go to results_<budget>/ in $OUT/results.tgz, the run logs to
 # $OUT/runs_<variant>.tar.xz (.gz where xz is missing).
-# The runs stay in /tmp/runs on the machine: a later call on the same warm machine with a larger
-# budget extends them (a fresh machine starts them again; checkpoints are too large for $OUT).
-# The logs are also packed every SNAPSHOT s (default 60) while the runs go on: a call that the
-# device's time limit stops before T1 still brings back its runs up to their last snapshot, and
-# $OUT/progress.txt each run's evaluations at every snapshot. Runs an earlier call brought back
-# and that are committed under RUNS_IN (default experiments/gpu_runs/, runs_<variant>.tar.*) are
+# The runs stay in /tmp/runs on the machine: running the script again there with a larger budget
+# extends them (a fresh machine starts them again; checkpoints are too large for $OUT).
+# The logs are also packed every SNAPSHOT s (default 60) while the runs go on: a script stopped
+# from outside before T1 still leaves its runs up to their last snapshot in $OUT, and
+# $OUT/progress.txt each run's evaluations at every snapshot. Runs packed by an earlier run of the
+# script and committed under RUNS_IN (default experiments/gpu_runs/, runs_<variant>.tar.*) are
 # unpacked first; those finished at the last of BUDGETS are skipped (pack_runs.sh, unpack_runs).
-# A call carries at most 64 MiB (the tree and .whl/, 32.5 MB): ~3 variants' tarballs at 10,000 fit;
-# once a sweep is done, its tarballs leave the tree (session 40: Table 1's are in commit a8429ed).
+# Table 1's tarballs at 10,000 evaluations (38 MB) are kept in commit a8429ed, not in the tree.
 source benchmarks/gpu/prelude.sh
 export XLA_PYTHON_CLIENT_PREALLOCATE=false
 # every budget starts its runs' processes again: a shared compilation cache spares them (and a
-# later call) compiling the same programs again
+# later run of the script) compiling the same programs again
 export JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=0
 source benchmarks/gpu/pack_runs.sh
 budgets=(${BUDGETS:-3000})

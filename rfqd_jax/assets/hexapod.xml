@@ -1,6 +1,6 @@
 <!--
   The 18-DoF "pexod" hexapod (dimensions, masses, joint axes and limits, hip mounts of its
-  published URDF; DESIGN.md section 1), written for MJX:
+  published URDF; docs/design.md), written for MJX:
   * no default collisions (contype/conaffinity 0); explicit contact pairs only: feet and torso
     against the floor here; walls and columns with their pairs are added per arena by
     rfqd_jax.world.scene from the arena config;
