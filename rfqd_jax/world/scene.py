@@ -19,7 +19,8 @@ ROBOT_CONTACT_GEOMS = ("torso",) + tuple(f"foot_{i}" for i in range(6))
 
 
 def hexapod_xml_path() -> str:
-    """Path of the packaged MJCF robot."""
+    """Path of the packaged MJCF robot: ``assets/hexapod.xml`` of the repository, which the package
+    reaches through ``rfqd_jax/assets`` (a link in a checkout, a copy in a built wheel)."""
     return str(resources.files("rfqd_jax") / "assets" / "hexapod.xml")
 
 
