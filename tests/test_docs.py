@@ -1,0 +1,80 @@
+"""The API reference: ``mkdocs build --strict`` passes, names the public API, and fails on a broken reference.
+
+mkdocstrings reads the sources with griffe (no import of jax or MuJoCo), so a build takes seconds.
+Links from a page to files outside docs/ are info-level for mkdocs (mkdocs.yml), so
+:func:`test_relative_links_of_the_docs_name_existing_files` checks them here instead.
+"""
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
+
+
+def _build(config: Path, site: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "mkdocs", "build", "--strict", "--config-file", str(config), "--site-dir", str(site)],
+        cwd=ROOT, capture_output=True, text=True, timeout=300,
+    )
+
+
+def test_reference_builds_strictly_and_documents_the_public_api(tmp_path):
+    proc = _build(ROOT / "mkdocs.yml", tmp_path / "site")
+    assert proc.returncode == 0, proc.stderr
+    assert "WARNING" not in proc.stderr, proc.stderr
+    pages = {
+        "qd": ["rfqd_jax.qd.repertoire.add", "rfqd_jax.qd.variation.iso_line_dd", "rfqd_jax.qd.map_elites.run"],
+        "model": ["rfqd_jax.model.imagination.imagine", "rfqd_jax.model.replay_buffer.add_trajectory"],
+        "world": ["rfqd_jax.world.make_world", "rfqd_jax.world.base.World.execute", "rfqd_jax.world.mujoco_world.MujocoWorld"],
+        "arenas": ["rfqd_jax.arenas.signed_distance", "rfqd_jax.arenas.build_arena"],
+        "algorithms": ["rfqd_jax.algorithms.loop.Runner.step"],
+        "config": ["rfqd_jax.config.load_config"],
+    }
+    for page, anchors in pages.items():
+        html = (tmp_path / "site" / "api" / page / "index.html").read_text()
+        for anchor in anchors:
+            assert f'id="{anchor}"' in html, (page, anchor)
+    # a docstring's own text reached the page (not only the headings)
+    assert "Signed distance from points to the unsafe set" in (tmp_path / "site" / "api" / "arenas" / "index.html").read_text()
+
+
+def test_strict_build_fails_on_a_missing_object_and_an_unresolved_cross_reference(tmp_path):
+    docs = tmp_path / "docs"
+    docs.mkdir()
+    (docs / "index.md").write_text("# probe\n\nSee [the archive][rfqd_jax.qd.repertoire.NoSuchThing].\n")
+    config = yaml.safe_load((ROOT / "mkdocs.yml").read_text())
+    config["docs_dir"] = str(docs)
+    (plugin,) = [p for p in config["plugins"] if isinstance(p, dict) and "mkdocstrings" in p]
+    plugin["mkdocstrings"]["handlers"]["python"]["paths"] = [str(ROOT)]
+    (tmp_path / "mkdocs.yml").write_text(yaml.safe_dump(config))
+    proc = _build(tmp_path / "mkdocs.yml", tmp_path / "site")
+    assert proc.returncode != 0
+    assert "Could not find cross-reference target 'rfqd_jax.qd.repertoire.NoSuchThing'" in proc.stderr, proc.stderr
+
+    (docs / "index.md").write_text("# probe\n\n::: rfqd_jax.qd.no_such_module\n")
+    proc = _build(tmp_path / "mkdocs.yml", tmp_path / "site")
+    assert proc.returncode != 0
+    assert "Could not collect 'rfqd_jax.qd.no_such_module'" in proc.stderr, proc.stderr
+
+
+_LINK = re.compile(r"\]\(([^)\s]+)(?:\s+\"[^\"]*\")?\)")
+
+
+def test_relative_links_of_the_docs_name_existing_files():
+    pages = sorted(DOCS.rglob("*.md"))
+    assert pages, DOCS
+    broken = []
+    for page in pages:
+        text = re.sub(r"```.*?```", "", page.read_text(), flags=re.S)  # code blocks hold no links
+        for target in _LINK.findall(text):
+            if re.match(r"[a-z][a-z0-9+.-]*:", target) or target.startswith("#"):
+                continue  # a URL, mailto: or an anchor on the page
+            path = target.split("#")[0]
+            if path and not (page.parent / path).exists():
+                broken.append(f"{page.relative_to(ROOT)}: {target}")
+    assert not broken, broken
