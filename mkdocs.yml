@@ -4,6 +4,8 @@ site_name: rfqd_jax
 site_description: Reset-Free Quality-Diversity for a MuJoCo hexapod, in JAX
 docs_dir: docs
 site_dir: site
+exclude_docs: |
+  _ext/
 theme:
   name: mkdocs
   navigation_depth: 3
@@ -42,6 +44,11 @@ plugins:
             docstring_style: google
             docstring_options:
               ignore_init_summary: true
+              # a Returns section is one description (its type from the annotation), not one item a line
+              returns_multiple_items: false
+            # :func:`x` roles as cross-references, reST simple tables as Markdown (docs/_ext)
+            extensions:
+              - docs/_ext/rst_markup.py:RstMarkup
             merge_init_into_class: true
             members_order: source
             filters: ["!^_"]

@@ -41,6 +41,14 @@ def test_reference_builds_strictly_and_documents_the_public_api(tmp_path):
             assert f'id="{anchor}"' in html, (page, anchor)
     # a docstring's own text reached the page (not only the headings)
     assert "Signed distance from points to the unsafe set" in (tmp_path / "site" / "api" / "arenas" / "index.html").read_text()
+    # docs/_ext/rst_markup.py: a Sphinx role became a link to the object's entry on its page ...
+    model = (tmp_path / "site" / "api" / "model" / "index.html").read_text()
+    assert re.search(r'<a class="autorefs autorefs-internal"[^>]*href="\.\./state/#rfqd_jax\.state"', model)
+    assert ":mod:`" not in model and ":func:`" not in model
+    # ... and a reST simple table a Markdown one, continuation rows joined to the row above
+    state = (tmp_path / "site" / "api" / "state" / "index.html").read_text()
+    assert "<td>[0:1]</td>\n<td>1</td>\n<td>torso height z (m)</td>" in state
+    assert re.search(r"<td>input</td>\s*<td>\(46 \+ 18 n,\)</td>\s*<td>.*actions\[t1 - 1\]\]</code> \(actions in time order, 18 each\)</td>", model)
 
 
 def test_strict_build_fails_on_a_missing_object_and_an_unresolved_cross_reference(tmp_path):
@@ -50,7 +58,9 @@ def test_strict_build_fails_on_a_missing_object_and_an_unresolved_cross_referenc
     config = yaml.safe_load((ROOT / "mkdocs.yml").read_text())
     config["docs_dir"] = str(docs)
     (plugin,) = [p for p in config["plugins"] if isinstance(p, dict) and "mkdocstrings" in p]
-    plugin["mkdocstrings"]["handlers"]["python"]["paths"] = [str(ROOT)]
+    python = plugin["mkdocstrings"]["handlers"]["python"]
+    python["paths"] = [str(ROOT)]
+    python["options"]["extensions"] = [str(ROOT / ext) for ext in python["options"]["extensions"]]
     (tmp_path / "mkdocs.yml").write_text(yaml.safe_dump(config))
     proc = _build(tmp_path / "mkdocs.yml", tmp_path / "site")
     assert proc.returncode != 0
