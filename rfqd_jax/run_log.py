@@ -116,9 +116,9 @@ def truncate_metrics(run_dir: Path, evaluation: int) -> None:
     path = run_dir / "metrics.csv"
     if not path.exists():
         return
-    lines = path.read_text().splitlines(keepends=True)
-    kept = lines[:1] + [ln for ln in lines[1:] if int(ln.split(",", 1)[0]) <= evaluation]
-    path.write_text("".join(kept))
+    lines = path.read_bytes().splitlines(keepends=True)  # bytes: the csv module's \r\n line ends stay as written
+    kept = lines[:1] + [ln for ln in lines[1:] if int(ln.split(b",", 1)[0]) <= evaluation]
+    path.write_bytes(b"".join(kept))
 
 
 def save_archive(repertoire: Repertoire, path: Path) -> None:

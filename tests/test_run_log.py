@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from rfqd_jax.config import load_config
-from rfqd_jax.run_log import read_metrics
+from rfqd_jax.run_log import read_metrics, truncate_metrics
 from rfqd_jax.train import run, run_batched
 from tests.helpers import TINY
 
@@ -45,3 +45,12 @@ def test_a_run_resumed_over_an_older_log_goes_on_in_its_columns(tmp_path: Path, 
         rows, expected = read_metrics(d), read_metrics(ref)
         assert NEW_COLUMN in expected[0] and len(rows) == 10
         assert rows == [{k: v for k, v in row.items() if k != NEW_COLUMN} for row in expected]
+
+
+def test_truncating_the_log_keeps_its_line_ends(tmp_path: Path):
+    """The csv module ends lines with \\r\\n; the rows a resume keeps are left byte for byte."""
+    with (tmp_path / "metrics.csv").open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerows([["evaluation", "mode"], [1, "random"], [2, "candidate"], [3, "recovery"]])
+    truncate_metrics(tmp_path, 2)
+    assert (tmp_path / "metrics.csv").read_bytes() == b"evaluation,mode\r\n1,random\r\n2,candidate\r\n"
