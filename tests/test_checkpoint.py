@@ -11,7 +11,11 @@ from rfqd_jax.algorithms.replications import BatchedRunner
 from rfqd_jax import checkpoint
 from rfqd_jax.checkpoint import CheckpointError, RunCheckpoints
 from rfqd_jax.config import load_config
-from tests.helpers import TINY, upend
+from rfqd_jax.run_log import read_metrics
+from rfqd_jax.torso_path import decode_path
+from rfqd_jax.train import run
+from rfqd_jax.world.base import PATH_POINTS
+from tests.helpers import SMALL_CIRCLE, TINY, upend
 
 
 def _runner(*extra: str) -> Runner:
@@ -288,3 +292,29 @@ def test_a_checkpoint_of_another_versions_state_is_refused_by_name(tmp_path: Pat
     monkeypatch.undo()
     with pytest.raises(CheckpointError, match="checkpoint 1 is intact but holds another version's run state"):
         store.restore(_runner("arena.radius=0.4"))
+
+
+def test_the_torso_paths_of_a_resumed_run_are_logged_as_the_uninterrupted_runs(tmp_path: Path):
+    """metrics.csv's ``path`` column: every row's path runs from the start to the end pose that row
+    logs, and a run cut at evaluation 9 and resumed writes the file byte for byte as one never cut."""
+
+    def go(name: str, budget: int, resume: bool = False) -> Path:
+        config = load_config(overrides=TINY + SMALL_CIRCLE + [f"loop.budget={budget}", f"loop.run_dir={tmp_path / name}"])
+        return run(config, progress=False, resume=resume)
+
+    reference = go("reference", 12)
+    go("cut", 9)
+    resumed = go("cut", 12, resume=True)
+    assert (resumed / "metrics.csv").read_bytes() == (reference / "metrics.csv").read_bytes()
+    rows = read_metrics(resumed)
+    assert len(rows) == 12 and {"random", "recovery"} <= {r["mode"] for r in rows}
+    for row in rows:
+        path = decode_path(row["path"])
+        assert path.shape == (PATH_POINTS, 2)
+        np.testing.assert_array_equal(path[0], np.float32([row["start_x"], row["start_y"]]))
+        np.testing.assert_array_equal(path[-1], np.float32([row["x"], row["y"]]))
+    # each behaviour starts where the one before it ended, or at the origin after a reset
+    for before, after in zip(rows, rows[1:]):
+        start = decode_path(after["path"])[0]
+        expected = np.zeros(2) if before["reset"] else decode_path(before["path"])[-1]
+        assert np.linalg.norm(start - expected) < 0.05

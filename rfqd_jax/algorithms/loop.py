@@ -65,6 +65,7 @@ from rfqd_jax.selection.policy import Selection, SelectionParams
 from rfqd_jax.selection.recovery import recover
 from rfqd_jax.sharding import first_device, leading_sharding, mesh_from_config, replicate
 from rfqd_jax.state import STATE_DIM
+from rfqd_jax.torso_path import encode_path
 from rfqd_jax.types import Array, PRNGKey
 from rfqd_jax.world import World, make_world
 from rfqd_jax.world.base import BehaviourResult
@@ -245,8 +246,8 @@ def record(
     Returns:
         The ledger and the log row's device values: ``status`` () AddStatus, ``end_distance`` ()
         (signed distance of the end pose to the unsafe set), ``end_pose`` (3,), ``start_pose``
-        (3,), ``descriptor`` (2,), and () ``fitness``, ``valid``, ``collided``, ``fell``, ``nan``,
-        ``disagreement``.
+        (3,), ``path`` (P, 2) (the torso's way, :attr:`BehaviourResult.path`), ``descriptor`` (2,),
+        and () ``fitness``, ``valid``, ``collided``, ``fell``, ``nan``, ``disagreement``.
     """
     total, count = _record_start_state(ledger.start_state_sum, ledger.start_state_count, result)
     real, status = _add_to_archive(ledger.real, params, result, disagreement, archivable)
@@ -260,7 +261,7 @@ def record(
     )
     out = {
         "status": status, "end_distance": arenas.signed_distance(arena, result.end_pose[:2]),
-        "end_pose": result.end_pose, "start_pose": result.start_pose, "descriptor": result.descriptor,
+        "end_pose": result.end_pose, "start_pose": result.start_pose, "path": result.path, "descriptor": result.descriptor,
         "fitness": result.fitness, "valid": result.valid, "collided": result.collided, "fell": result.fell,
         "nan": result.nan, "disagreement": disagreement,
     }
@@ -344,6 +345,7 @@ def log_row(mode: str, out: dict[str, np.ndarray], reset: bool, counters: Counte
     row.update({k: float(out[k]) for k in ("coverage", "max_fitness", "num_filled", "qd_score")})
     row["candidates"] = int(out["candidates"])
     row.update(counters.as_dict())
+    row["path"] = encode_path(out["path"])
     return row
 
 

@@ -14,6 +14,10 @@ import jax.numpy as jnp
 
 from rfqd_jax.types import Array, Params
 
+PATH_POINTS = 12
+"""Torso positions a :class:`BehaviourResult` keeps of its gait for plots: enough to draw a
+curved or turning path (one every 0.27 s of the default 3 s gait), few enough for one log column."""
+
 
 @flax.struct.dataclass
 class Trajectory:
@@ -38,6 +42,8 @@ class BehaviourResult:
         trajectory: the gait's control-rate trajectory.
         start_pose: (3,) world pose (x, y, yaw) at the start of the gait.
         end_pose: (3,) world pose at the end of the behaviour.
+        path: (:data:`PATH_POINTS`, 2) world torso (x, y) at evenly spaced control steps of the
+            gait; the first is ``start_pose[:2]``, the last ``end_pose[:2]``.
         local_end_pose: (3,) end pose in the start frame (x, y, yaw change).
         descriptor: (2,) final displacement in the start frame.
         fitness: () omni-directional fitness in [-pi, 0].
@@ -49,6 +55,7 @@ class BehaviourResult:
     trajectory: Trajectory
     start_pose: Array
     end_pose: Array
+    path: Array
     local_end_pose: Array
     descriptor: Array
     fitness: Array

@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from rfqd_jax import state, task
 from rfqd_jax.types import Array
-from rfqd_jax.world.base import BehaviourResult, Trajectory, non_finite
+from rfqd_jax.world.base import PATH_POINTS, BehaviourResult, Trajectory, non_finite
 
 
 def summarise(
@@ -32,6 +33,7 @@ def summarise(
     """
     poses = state.pose_from_qpos(qpos)
     start_pose, end_pose = poses[0], poses[-1]
+    path_steps = np.linspace(0, poses.shape[0] - 1, PATH_POINTS).round().astype(int)  # static: first and last included
     local = state.relative_pose(start_pose, poses)
     states = state.model_state(qpos, qvel)
     nan = non_finite(qpos, qvel)
@@ -41,6 +43,7 @@ def summarise(
         trajectory=Trajectory(states=states, poses=local, actions=actions),
         start_pose=start_pose,
         end_pose=end_pose,
+        path=poses[path_steps, :2],
         local_end_pose=local[-1],
         descriptor=task.descriptor(local[-1]),
         fitness=task.fitness(local[-1]),

@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 
 from rfqd_jax.config import ArenaConfig, ControllerConfig, WorldConfig
+from rfqd_jax.state import relative_pose
+from rfqd_jax.world.base import PATH_POINTS
 from rfqd_jax.world.mjx_world import MjxBatchWorld
 from rfqd_jax.world.mujoco_world import MujocoWorld
 from rfqd_jax.world.scene import build_scene
@@ -38,6 +40,23 @@ def test_result_shapes_and_start_frame():
     second = world.execute(jnp.asarray(tripod_params()))
     assert np.linalg.norm(np.asarray(second.start_pose[:2] - result.end_pose[:2])) < 0.05
     assert np.linalg.norm(np.asarray(second.start_pose[:2])) > 0.3
+    for r in (result, second):
+        _assert_path_follows_the_trajectory(r)
+
+
+def _assert_path_follows_the_trajectory(result) -> None:
+    """The stored torso path runs exactly from the start to the end pose through the trajectory's
+    poses at evenly spaced control steps (0, 27, 55, ..., 300 of the 3 s gait)."""
+    path = np.asarray(result.path)
+    assert path.shape == (PATH_POINTS, 2)
+    np.testing.assert_array_equal(path[0], np.asarray(result.start_pose[:2]))
+    np.testing.assert_array_equal(path[-1], np.asarray(result.end_pose[:2]))
+    steps = np.linspace(0, 300, PATH_POINTS).round().astype(int)
+    local = np.asarray(relative_pose(result.start_pose, jnp.concatenate([result.path, jnp.zeros((PATH_POINTS, 1))], -1)))
+    np.testing.assert_allclose(local[:, :2], np.asarray(result.trajectory.poses)[steps, :2], atol=1e-5)
+    chord = (path[-1] - path[0]) / np.linalg.norm(path[-1] - path[0])
+    off_chord = np.abs(chord[0] * (path[:, 1] - path[0, 1]) - chord[1] * (path[:, 0] - path[0, 0]))
+    assert off_chord.max() > 1e-3  # the torso sways: the path is no straight segment
 
 
 def test_state_restore_continues_bit_for_bit():
@@ -120,6 +139,9 @@ def test_mjx_batch_matches_c_and_flags_nan_and_collisions():
         c = c_world.execute(jnp.asarray(params[i]))
         assert bool(c.collided) == bool(result.collided[i])
         np.testing.assert_allclose(np.asarray(c.descriptor), np.asarray(result.descriptor[i]), atol=BACKEND_TOLERANCE_M)
+        np.testing.assert_allclose(np.asarray(c.path), np.asarray(result.path[i]), atol=BACKEND_TOLERANCE_M)
+        np.testing.assert_array_equal(np.asarray(result.path[i, 0]), np.asarray(result.start_pose[i, :2]))
+        np.testing.assert_array_equal(np.asarray(result.path[i, -1]), np.asarray(result.end_pose[i, :2]))
     committed = jax.device_put(jnp.asarray(params), jax.devices()[0])  # as a jitted selection's output is
     before = compile_count()
     jax.block_until_ready(batch.execute_batch(data, committed))  # its own output data and committed genotypes
