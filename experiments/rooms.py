@@ -69,6 +69,8 @@ def main() -> None:
             axes[i, j].set_xlim(-1.5, 1.5)
             axes[i, j].set_ylim(-1.5, 1.5)
             axes[i, j].set_aspect("equal")
+            axes[i, j].set_xlabel("descriptor x (m)")
+            axes[i, j].set_ylabel("descriptor y (m)")
             # archive.npz is the run's last; a run reused from a larger budget has gone further
             end = logged(runs[f"{alg}-{n}"][0])
             axes[i, j].set_title(f"{ALGORITHMS[alg]} archive" + (f" (evaluation {end})" if end != args.budget else ""))

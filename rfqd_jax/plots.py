@@ -11,9 +11,12 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from rfqd_jax import arenas  # noqa: E402
 from rfqd_jax.qd.repertoire import Repertoire  # noqa: E402
+from rfqd_jax.torso_path import row_path  # noqa: E402
 
 
 def archive_heatmap(repertoire: Repertoire, path: str | Path, title: str = "archive") -> None:
@@ -39,10 +42,17 @@ def archive_heatmap(repertoire: Repertoire, path: str | Path, title: str = "arch
     plt.close(fig)
 
 
-def draw_trajectory(ax: plt.Axes, rows: Sequence[dict[str, Any]], arena: arenas.Arena, title: str = "") -> None:
-    """Draw the robot's behaviours (start to end position, coloured by mode) over the arena.
+MODE_COLOURS = (("random", "0.5"), ("variation", "tab:purple"), ("candidate", "tab:orange"), ("recovery", "tab:blue"), ("escape", "tab:red"))
+"""The colour of each behaviour mode in :func:`draw_trajectory`, in legend order."""
 
-    The safe region is green, the unsafe set red; resets are black crosses.
+
+def draw_trajectory(ax: plt.Axes, rows: Sequence[dict[str, Any]], arena: arenas.Arena, title: str = "") -> None:
+    """Draw the torso's way through the arena, one line per behaviour coloured by its mode.
+
+    Each behaviour is drawn through the torso positions its row stores (``path``); rows from
+    before that column draw the straight segment from their start to their end. The safe region
+    is green, the unsafe set red; the run's first start is a white circle, its last end a black
+    star, resets are black crosses.
     """
     half = float(arena.half_extent)
     extent = half + 1.5
@@ -51,18 +61,23 @@ def draw_trajectory(ax: plt.Axes, rows: Sequence[dict[str, Any]], arena: arenas.
     dist = np.asarray(arenas.signed_distance(arena, np.stack([xx, yy], -1).astype(np.float32)))
     ax.contourf(xx, yy, dist > 0, levels=[-0.5, 0.5, 1.5], colors=["#f4c7c3", "#cdebc5"])
     ax.contour(xx, yy, dist, levels=[0.0], colors="k", linewidths=0.8)
-    for mode, colour in (("random", "0.5"), ("variation", "tab:purple"), ("candidate", "tab:orange"), ("recovery", "tab:blue"), ("escape", "tab:red")):
-        seg = [r for r in rows if r["mode"] == mode]
-        if seg:
-            ax.plot([[r["start_x"] for r in seg], [r["x"] for r in seg]], [[r["start_y"] for r in seg], [r["y"] for r in seg]], color=colour, lw=0.8)
-            ax.plot([], [], color=colour, label=mode)
+    for mode, colour in MODE_COLOURS:
+        paths = [row_path(r) for r in rows if r["mode"] == mode]
+        if paths:
+            ax.add_collection(LineCollection(paths, colors=colour, linewidths=0.8, label=mode))
     resets = [r for r in rows if r["reset"]]
     if resets:
         ax.scatter([r["x"] for r in resets], [r["y"] for r in resets], marker="x", color="k", label="reset", zorder=3)
+    if rows:
+        first, last = row_path(rows[0])[0], row_path(rows[-1])[-1]
+        ax.plot(*first, "o", ms=6, mfc="white", mec="k", zorder=4, label="start")
+        ax.plot(*last, "*", ms=11, mfc="k", mec="white", zorder=4, label="end")
     ax.set_aspect("equal")
     ax.set_xlim(-extent, extent)
     ax.set_ylim(-extent, extent)
-    ax.legend(loc="upper right", fontsize=7)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.legend(loc="upper right", fontsize=7, framealpha=0.85)
     ax.set_title(title)
 
 
@@ -75,21 +90,48 @@ def trajectory(rows: Sequence[dict[str, Any]], arena: arenas.Arena, path: str | 
     plt.close(fig)
 
 
-def curves(rows: Sequence[dict[str, Any]], path: str | Path) -> None:
-    """QD-score, coverage and the safety counters over real evaluations."""
+COUNTER_PANELS = (
+    ("safety events", (("steps_outside", "tab:red", "-", "o"), ("resets", "k", "--", "x"), ("collisions", "tab:orange", "-.", "s"), ("falls", "tab:purple", ":", "^"))),
+    ("recovery moves and fallback selections", (("recovery_steps", "tab:blue", "-", "o"), ("fallbacks", "tab:green", "--", "d"))),
+)
+"""The cumulative counters of :func:`curves`, by panel title: (key, colour, line style, marker).
+Steps outside and recovery steps are often equal (each step outside is recovered from in one
+move), so they get panels of their own; within a panel the styles and staggered markers keep
+equal lines apart."""
+
+
+def draw_curves(rows: Sequence[dict[str, Any]]) -> plt.Figure:
+    """A figure of QD-score, coverage and the cumulative safety and recovery counters
+    (:data:`COUNTER_PANELS`) of one run's rows over real evaluations (2 x 2 panels).
+
+    A counter that the rows lack (a log from before it) is left out of its panel.
+    """
     ev = np.array([r["evaluation"] for r in rows])
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.5))
-    axes[0].plot(ev, [r["qd_score"] for r in rows])
-    axes[0].set_ylabel("QD-score")
-    axes[1].plot(ev, [100 * r["coverage"] for r in rows])
-    axes[1].set_ylabel("coverage (%)")
-    counters = ("steps_outside", "resets", "recovery_steps", "collisions", "fallbacks", "falls")
-    for key in [k for k in counters if all(k in r for r in rows)]:  # a log older than a counter lacks it
-        axes[2].plot(ev, [r[key] for r in rows], label=key)
-    axes[2].legend(fontsize=7)
-    axes[2].set_ylabel("count")
-    for ax in axes:
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6.5))
+    axes[0, 0].plot(ev, [r["qd_score"] for r in rows])
+    axes[0, 0].set_ylabel("QD-score (sum of fitness + π)")
+    axes[0, 1].plot(ev, [100 * r["coverage"] for r in rows])
+    axes[0, 1].set_ylabel("coverage (% of cells)")
+    for ax, (name, counters) in zip(axes[1], COUNTER_PANELS):
+        present = [c for c in counters if rows and all(c[0] in r for r in rows)]
+        for i, (key, colour, style, marker) in enumerate(present):
+            ax.plot(
+                ev, [r[key] for r in rows], color=colour, ls=style, lw=1.4, marker=marker, ms=5, mfc="none",
+                markevery=(0.03 + 0.05 * i, 0.2), label=key.replace("_", " "),
+            )
+        ax.set_title(name, fontsize=10)
+        ax.set_ylabel("cumulative count")
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+        if present:
+            ax.legend(fontsize=8, loc="upper left")
+    for ax in axes.flat:
         ax.set_xlabel("real evaluations")
     fig.tight_layout()
+    return fig
+
+
+def curves(rows: Sequence[dict[str, Any]], path: str | Path) -> None:
+    """:func:`draw_curves` of one run, saved to ``path``."""
+    fig = draw_curves(rows)
     fig.savefig(path, dpi=120)
     plt.close(fig)
