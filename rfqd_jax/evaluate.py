@@ -5,7 +5,7 @@ MJX (default) and/or one by one on the MuJoCo C backend — and the re-measured 
 and fitnesses are inserted into an empty archive of the same shape. Reported: the archive's
 own QD-score and coverage beside the true ones, and how far the descriptors moved. The
 numbers are printed and written to ``RUN_DIR/evaluation.json``; ``--video N`` also renders
-the N fittest elites to ``RUN_DIR/videos/`` (headless EGL).
+the N fittest elites to ``RUN_DIR/videos/`` (headless EGL; mp4 where ffmpeg is found, else GIF).
 """
 
 from __future__ import annotations
@@ -94,9 +94,10 @@ def evaluate_run(run_dir: Path, backends: list[str], batch: int = 256) -> dict[s
 
 
 def render_elites(run_dir: Path, count: int) -> list[str]:
-    """GIFs of the ``count`` fittest elites, each executed from the reset pose (MuJoCo C)."""
+    """Videos of the ``count`` fittest elites, each executed from the reset pose (MuJoCo C) over a
+    checker floor: mp4 where an ffmpeg is found, else GIF (:func:`~rfqd_jax.render.video_suffix`)."""
     from rfqd_jax import arenas
-    from rfqd_jax.render import render_behaviour
+    from rfqd_jax.render import render_behaviour, video_suffix
     from rfqd_jax.world.mujoco_world import MujocoWorld
     from rfqd_jax.world.scene import build_scene
 
@@ -105,13 +106,15 @@ def render_elites(run_dir: Path, count: int) -> list[str]:
     order = np.argsort(-np.where(np.isfinite(archive["fitnesses"]), archive["fitnesses"], -np.inf))
     chosen = [int(i) for i in order[:count] if np.isfinite(archive["fitnesses"][i])]
     arena = arenas.build_arena(config.arena, config.seed)
-    world = MujocoWorld(build_scene(config.world, config.arena, arenas.columns(arena)), config.world, config.controller)
+    scene = build_scene(config.world, config.arena, arenas.columns(arena), visual=True)
+    world = MujocoWorld(scene, config.world, config.controller)
     out = run_dir / "videos"
     out.mkdir(exist_ok=True)
+    suffix = video_suffix()
     paths = []
     for cell in chosen:
         world.reset()
-        path = out / f"cell{cell}.gif"
+        path = out / f"cell{cell}{suffix}"
         render_behaviour(world, archive["genotypes"][cell], path)
         paths.append(str(path))
     return paths
@@ -123,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("run_dir", type=Path)
     parser.add_argument("--backend", choices=["mjx", "mujoco", "both"], default="mjx")
     parser.add_argument("--batch", type=int, default=256, help="MJX robots per batch")
-    parser.add_argument("--video", type=int, default=0, metavar="N", help="render the N fittest elites to RUN_DIR/videos/*.gif")
+    parser.add_argument("--video", type=int, default=0, metavar="N", help="render the N fittest elites to RUN_DIR/videos/ (mp4 where ffmpeg is found, else GIF)")
     args = parser.parse_args(argv)
     if not (args.run_dir / "archive.npz").exists() or not (args.run_dir / "config.yaml").exists():
         print(f"error: {args.run_dir} holds no finished run (archive.npz and config.yaml)", file=sys.stderr)
@@ -136,6 +139,8 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_ERROR
     if args.video:
         report["videos"] = render_elites(args.run_dir, args.video)
+        kind = "mp4" if all(v.endswith(".mp4") for v in report["videos"]) else "GIF (no ffmpeg found for mp4)"
+        print(f"wrote {len(report['videos'])} {kind} videos to {args.run_dir / 'videos'}")
     (args.run_dir / "evaluation.json").write_text(json.dumps(report, indent=2))
     print(f"{'':<10} {'QD-score':>10} {'coverage':>9} {'desc shift (median/max, m)':>28}")
     print(f"{'archive':<10} {report['archive']['qd_score']:>10.1f} {100 * report['archive']['coverage']:>8.2f}%")

@@ -3,10 +3,13 @@
 import json
 
 import numpy as np
+import pytest
+from PIL import Image
 
 from rfqd_jax.algorithms.loop import Runner
 from rfqd_jax.config import load_config
 from rfqd_jax.evaluate import evaluate_run, main
+from rfqd_jax.render import video_suffix
 from rfqd_jax.run_log import save_archive, write_config
 from tests.helpers import TINY
 
@@ -40,16 +43,32 @@ def test_cli_writes_the_report_and_rejects_an_empty_dir(tmp_path):
     assert main([str(tmp_path / "missing")]) == 2
 
 
-def test_video_of_the_fittest_elites(tmp_path):
-    from PIL import Image
+def _video_frames(path) -> list[np.ndarray]:
+    """The frames (H, W, 3) of an mp4 or GIF video."""
+    if path.suffix == ".gif":
+        gif = Image.open(path)
+        frames = []
+        for i in range(gif.n_frames):
+            gif.seek(i)
+            frames.append(np.asarray(gif.convert("RGB")))
+        return frames
+    import imageio_ffmpeg
 
+    reader = imageio_ffmpeg.read_frames(str(path))
+    width, height = next(reader)["size"]
+    return [np.frombuffer(f, np.uint8).reshape(height, width, 3) for f in reader]
+
+
+@pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")  # imageio-ffmpeg's reader starts ffmpeg
+def test_video_of_the_fittest_elites(tmp_path, capsys):
+    """mp4 where an ffmpeg is found (the dev install has one), else GIF; the format is printed."""
     _finished_run(tmp_path)
     assert main([str(tmp_path), "--backend", "mujoco", "--video", "2"]) == 0
-    videos = sorted((tmp_path / "videos").glob("*.gif"))
-    assert len(videos) == 2
-    gif = Image.open(videos[0])
-    assert gif.n_frames == (50 + 300) // 4 + 1  # settle + gait control steps, every 4th
-    first, last = np.asarray(gif.convert("RGB")), None
-    gif.seek(gif.n_frames - 1)
-    last = np.asarray(gif.convert("RGB"))
-    assert first.std() > 5 and not np.array_equal(first, last)  # a real scene, and it moves
+    suffix = video_suffix()
+    videos = sorted((tmp_path / "videos").glob(f"*{suffix}"))
+    assert len(videos) == 2 and sorted(json.loads((tmp_path / "evaluation.json").read_text())["videos"]) == [str(v) for v in videos]
+    assert f"wrote 2 {'mp4' if suffix == '.mp4' else 'GIF'}" in capsys.readouterr().out
+    frames = _video_frames(videos[0])
+    assert len(frames) == (50 + 300) // 4 + 1  # settle + gait control steps, every 4th
+    first, last = frames[0].astype(int), frames[-1].astype(int)
+    assert first.std() > 5 and np.abs(first - last).mean() > 5  # a real scene, and it moves over the floor

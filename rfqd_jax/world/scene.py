@@ -43,15 +43,39 @@ def _add_obstacle_pairs(spec: mujoco.MjSpec, name: str) -> None:
         spec.add_pair(name=f"{name}_{robot_geom}", geomname1=name, geomname2=robot_geom)
 
 
-def build_scene(world: WorldConfig, arena: ArenaConfig, columns: np.ndarray | None = None) -> Scene:
+FLOOR_SQUARE_M = 0.25
+"""Side of one square of the floor's checker pattern in videos (about the robot's length)."""
+
+
+def _add_visual_assets(spec: mujoco.MjSpec) -> None:
+    """A checker texture on the floor, so that motion shows in a video whose camera follows the robot.
+
+    Textures and materials change only what a renderer draws: the compiled physics is the same.
+    """
+    spec.add_texture(
+        name="floor_checker", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+        rgb1=[0.82, 0.82, 0.85], rgb2=[0.6, 0.62, 0.67], mark=mujoco.mjtMark.mjMARK_EDGE, markrgb=[0.3, 0.3, 0.35],
+        width=256, height=256,
+    )
+    material = spec.add_material(name="floor_checker", texuniform=True, texrepeat=[0.5 / FLOOR_SQUARE_M] * 2)
+    material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "floor_checker"
+    floor = spec.geom("floor")
+    floor.material = "floor_checker"
+    floor.rgba = [1.0, 1.0, 1.0, 1.0]
+
+
+def build_scene(world: WorldConfig, arena: ArenaConfig, columns: np.ndarray | None = None, visual: bool = False) -> Scene:
     """Compile the hexapod plus arena obstacles.
 
     Args:
         world: timestep and solver iterations.
         arena: arena kind and sizes; the room gets four walls at +-room_size/2.
         columns: (N, 2) column centres in the world frame (room only).
+        visual: a checker-textured floor, for rendering (same physics).
     """
     spec = mujoco.MjSpec.from_file(hexapod_xml_path())
+    if visual:
+        _add_visual_assets(spec)
     spec.option.timestep = world.sim_dt
     spec.option.iterations = world.solver_iterations
     spec.option.ls_iterations = world.ls_iterations
