@@ -27,9 +27,11 @@ def decode_path(text: str) -> np.ndarray:
     """
     try:
         points = [[float(v) for v in pair.split()] for pair in text.split(";")]
-        return np.asarray(points, np.float32).reshape(-1, 2)
     except ValueError:
-        raise ValueError(f"not a torso path ('x0 y0;x1 y1;...'): {text[:40]!r}") from None
+        points = []
+    if not points or any(len(p) != 2 for p in points):
+        raise ValueError(f"not a torso path ('x0 y0;x1 y1;...'): {text[:40]!r}")
+    return np.asarray(points, np.float32)
 
 
 def row_path(row: dict[str, Any]) -> np.ndarray:
