@@ -9,7 +9,10 @@ key and what is allowed — the CLI prints that one line and exits non-zero.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
+import re
+import textwrap
 import types
 import typing
 from dataclasses import dataclass, field
@@ -174,7 +177,9 @@ class LoopConfig:
     budget: int = _rng(1, 10_000_000, 10_000)
     random_init: int = _rng(1, 1_000_000, 100)
     retrain_every: int = _rng(1, 1_000_000, 500)
-    log_every: int = _rng(1, 1_000_000, 10)
+    # without a progress bar (stderr not a terminal, or --no-progress) one line every this many
+    # evaluations; 100 gives a 10,000-evaluation run 100 lines
+    log_every: int = _rng(1, 1_000_000, 100)
     checkpoint_every: int = _rng(1, 1_000_000, 500)
     keep_checkpoints: int = _rng(1, 1000, 3)
     # a robot that fell (torso below world.torso_min_height or turned over) in this many
@@ -251,10 +256,14 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
             raise ConfigError(f"{key}: expected true or false, got {value!r}")
         return value
     if tp is int:
+        value = _number(value)
+        if isinstance(value, float) and math.isfinite(value) and value.is_integer():
+            return int(value)  # 2000.0, 1e3
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{key}: expected an integer, got {value!r}")
+            raise ConfigError(f"{key}: expected an integer (e.g. 2000, 2000.0 or 2e3), got {value!r}")
         return value
     if tp is float:
+        value = _number(value)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{key}: expected a number, got {value!r}")
         if not math.isfinite(value):
@@ -267,6 +276,30 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
     raise ConfigError(f"{key}: unsupported type {tp!r}")
 
 
+_SCIENTIFIC = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
+"""A number in exponent notation without a decimal point (``1e3``, ``1e-3``), which YAML reads as a string."""
+
+
+def _number(value: Any) -> Any:
+    """``value``, or the float it spells if it is a string in exponent notation such as ``1e3``."""
+    if isinstance(value, str) and _SCIENTIFIC.fullmatch(value.strip()):
+        return float(value)
+    return value
+
+
+def _unknown_key(key: str, name: str, allowed: list[str]) -> ConfigError:
+    """The error for key ``name`` (dotted ``key``) not among ``allowed``, naming the closest allowed key
+    (or, for a key of another section, that section's)."""
+    prefix = key[: -len(str(name))]
+    close = difflib.get_close_matches(str(name), allowed, n=1)
+    if close:
+        hint = f" (did you mean {prefix}{close[0]}?)"
+    else:
+        elsewhere = [f"{section}.{name}" for section, keys in schema_keys().items() if str(name) in keys]
+        hint = f" (did you mean {elsewhere[0]}?)" if elsewhere else ""
+    return ConfigError(f"{key}: unknown key{hint}; allowed keys here: {', '.join(allowed)}")
+
+
 def _build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
@@ -274,7 +307,7 @@ def _build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
     for name, value in data.items():
         key = f"{prefix}.{name}" if prefix else str(name)
         if name not in fields:
-            raise ConfigError(f"{key}: unknown key; allowed keys here: {', '.join(fields)}")
+            raise _unknown_key(key, name, list(fields))
         converted = _coerce(value, hints[name], key)
         lo, hi = fields[name].metadata.get("range", (None, None))
         if lo is not None and converted < lo or hi is not None and converted > hi:
@@ -366,3 +399,47 @@ def config_to_dict(config: Any) -> dict[str, Any]:
         else plain(getattr(config, f.name))
         for f in dataclasses.fields(config)
     }
+
+
+def schema_keys(cls: type = Config) -> dict[str, dict[str, Any]]:
+    """Every section of the schema with its keys and their defaults, read from the dataclasses.
+
+    Top-level keys that are not sections (``seed``) are listed under the empty section ``""``.
+    """
+    out: dict[str, dict[str, Any]] = {"": {}}
+    instance = cls()
+    for f in dataclasses.fields(cls):
+        value = getattr(instance, f.name)
+        if dataclasses.is_dataclass(value):
+            out[f.name] = config_to_dict(value)
+        else:
+            out[""][f.name] = value
+    return out
+
+
+def _shown(value: Any) -> str:
+    """A default as one would write it in YAML or an override (``false``, ``[50, 50]``, ``0.3927``)."""
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    if isinstance(value, list):
+        return "[" + ", ".join(_shown(v) for v in value) + "]"
+    return str(value)
+
+
+def describe_schema(width: int = 100) -> str:
+    """The config sections and their keys with defaults (a choice key's allowed values after it), one
+    wrapped block per section: the ``--help`` of the CLI, generated from the dataclasses."""
+    sections = typing.get_type_hints(Config)
+    lines = []
+    for section, keys in schema_keys().items():
+        hints = typing.get_type_hints(sections[section]) if section else {}
+        items = []
+        for name, default in keys.items():
+            hint = hints.get(name)
+            choices = typing.get_args(hint) if typing.get_origin(hint) is Literal else ()
+            items.append(f"{name}={_shown(default)}" + (f" ({'|'.join(choices)})" if choices else ""))
+        indent = f"  {section}: " if section else "  "
+        lines.append(textwrap.fill(", ".join(items), width, initial_indent=indent, subsequent_indent="      ", break_on_hyphens=False))
+    return "\n".join(lines)

@@ -58,3 +58,59 @@ def test_bad_files(tmp_path):
 @pytest.mark.parametrize("path", sorted(EXPERIMENTS.glob("*.yaml")) + [Path(default_config_path())], ids=lambda p: p.name)
 def test_shipped_configs_are_valid(path):
     assert isinstance(load_config(path), Config)
+
+
+@pytest.mark.parametrize("written,value", [("1e3", 1000), ("2000.0", 2000), ("1.5e3", 1500), ("2E3", 2000), ("150", 150)])
+def test_an_integer_key_takes_an_integral_float(written, value, tmp_path):
+    config = load_config(overrides=[f"loop.budget={written}", f"model.hidden_sizes=[{written}, 8]"])
+    assert config.loop.budget == value and type(config.loop.budget) is int
+    assert config.model.hidden_sizes == (value, 8) and type(config.model.hidden_sizes[0]) is int
+    path = tmp_path / "c.yaml"
+    path.write_text(f"loop:\n  budget: {written}\n")  # YAML reads 1e3 as a string, 2000.0 as a float
+    assert load_config(path).loop.budget == value
+
+
+@pytest.mark.parametrize("written", ["1.5", "1e-3", "2.55e1", ".inf", "1e3x"])
+def test_an_integer_key_refuses_a_fraction_or_a_non_number(written):
+    with pytest.raises(ConfigError, match=r"loop\.budget: expected an integer \(e\.g\. 2000, 2000\.0 or 2e3\)"):
+        load_config(overrides=[f"loop.budget={written}"])
+
+
+def test_a_float_key_takes_exponent_notation_without_a_point():
+    assert load_config(overrides=["model.learning_rate=1e-3"]).model.learning_rate == 1e-3
+    assert load_config(overrides=["model.weight_decay=-0"]).model.weight_decay == 0.0
+
+
+@pytest.mark.parametrize(
+    "override,message",
+    [
+        ("loop.budjet=3", "loop.budjet: unknown key (did you mean loop.budget?); allowed keys here: algorithm, budget,"),
+        ("lop.budget=3", "lop: unknown key (did you mean loop?); allowed keys here: seed, world,"),
+        ("loop.hidden_sizes=[8]", "loop.hidden_sizes: unknown key (did you mean model.hidden_sizes?)"),
+        ("selection.novelty_wieght=2", "selection.novelty_wieght: unknown key (did you mean selection.novelty_weight?)"),
+        ("nonsense=1", "nonsense: unknown key; allowed keys here: seed, world"),
+    ],
+)
+def test_an_unknown_key_names_the_closest_one(override, message):
+    with pytest.raises(ConfigError) as err:
+        load_config(overrides=[override])
+    assert message in str(err.value) and "\n" not in str(err.value)
+
+
+def test_the_described_schema_lists_every_key_with_its_default():
+    import dataclasses
+
+    from rfqd_jax.config import describe_schema
+
+    text = describe_schema()
+    flat = " ".join(text.split())  # the wrapping aside
+    for section in dataclasses.fields(Config):
+        value = getattr(Config(), section.name)
+        if not dataclasses.is_dataclass(value):
+            assert f"{section.name}={value}" in flat
+            continue
+        assert f"  {section.name}: " in text
+        for key in dataclasses.fields(value):
+            assert f"{key.name}=" in flat, (section.name, key.name)
+    assert "budget=10000," in flat and "log_every=100," in flat and "hidden_sizes=[500, 500]," in flat
+    assert "algorithm=rf_qd (rf_qd|da_qd|naive_da_qd|vanilla_qd)," in flat and "refill_on_fallback=false," in flat
