@@ -15,7 +15,6 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
 
 from rfqd_jax.config import ControllerConfig, WorldConfig
 from rfqd_jax.controller import target_trajectory
@@ -24,6 +23,7 @@ from rfqd_jax.state import pose_from_qpos
 from rfqd_jax.types import Array, Params
 from rfqd_jax.world.base import BehaviourResult
 from rfqd_jax.world.outcome import summarise
+from rfqd_jax.world.quiet_mjx import mjx
 from rfqd_jax.world.scene import Scene
 from rfqd_jax.world.timing import BehaviourTiming
 

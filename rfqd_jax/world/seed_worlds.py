@@ -15,7 +15,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh
-from mujoco import mjx
 
 from rfqd_jax import arenas
 from rfqd_jax.config import Config, ControllerConfig, WorldConfig
@@ -26,6 +25,7 @@ from rfqd_jax.types import Array
 from rfqd_jax.world.base import BehaviourResult
 from rfqd_jax.world.mjx_world import _MjxBackend, data_from_state, data_state, execute_behaviour
 from rfqd_jax.world.mujoco_world import MujocoWorld
+from rfqd_jax.world.quiet_mjx import mjx
 from rfqd_jax.world.scene import Scene, build_scene
 from rfqd_jax.world.timing import BehaviourTiming
 
