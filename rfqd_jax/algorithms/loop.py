@@ -329,8 +329,17 @@ def count_outcome(counters: Counters, out: dict[str, np.ndarray], reset: bool, f
     return reset
 
 
+NO_SELECTION = -1
+"""The ``passing`` output of an evaluation whose behaviour the selection policy did not choose."""
+
+
 def log_row(mode: str, out: dict[str, np.ndarray], reset: bool, counters: Counters) -> dict[str, Any]:
-    """The log row of one run's evaluation from the host copy of :func:`_record`'s outputs and the counters."""
+    """The log row of one run's evaluation from the host copy of :func:`_record`'s outputs and the counters.
+
+    ``out["passing"]`` (optional): how many buffer candidates passed the safety constraint when
+    the selection policy chose this evaluation's behaviour, :data:`NO_SELECTION` (or absent)
+    when it did not; logged as ``passing_candidates`` (empty when it did not).
+    """
     status = AddStatus(int(out["status"])).name.lower()
     row: dict[str, Any] = {"evaluation": counters.evaluations, "mode": mode, "status": status}
     row.update(dict(zip(("x", "y", "yaw"), out["end_pose"].tolist())))
@@ -343,6 +352,8 @@ def log_row(mode: str, out: dict[str, np.ndarray], reset: bool, counters: Counte
     # The summary's keys in sorted order, as the values of a jitted dict come back.
     row.update({k: float(out[k]) for k in ("coverage", "max_fitness", "num_filled", "qd_score")})
     row["candidates"] = int(out["candidates"])
+    passing = int(out.get("passing", NO_SELECTION))
+    row["passing_candidates"] = passing if passing != NO_SELECTION else None
     row.update(counters.as_dict())
     return row
 
@@ -365,6 +376,7 @@ class Runner:
         self._not_imagined = self.place(jnp.zeros(()))  # the disagreement logged for moves not imagined
         self.counters = Counters()
         self.last_train_report: Any = None
+        self.last_selection: Selection | None = None  # the policy's choice in this step, if it chose
 
     @property
     def evaluation(self) -> int:
@@ -426,8 +438,13 @@ class Runner:
         return random_genotype(key), self._not_imagined, "random", True
 
     def _select(self, pose: Array, cand: CandidateBuffer) -> tuple[Selection, CandidateBuffer, Array, Array]:
-        """The selection policy over ``cand``: its choice, the buffer without it, genotype (36,), disagreement ()."""
-        return choose(pose, cand, self.arrays.real, self.arena, self.selection, self.config.repertoire.novelty_k)
+        """The selection policy over ``cand``: its choice, the buffer without it, genotype (36,), disagreement ().
+
+        The choice is kept in ``last_selection`` for the step's log row (``passing_candidates``).
+        """
+        chosen, *rest = choose(pose, cand, self.arrays.real, self.arena, self.selection, self.config.repertoire.novelty_k)
+        self.last_selection = chosen
+        return chosen, *rest
 
     def _choose(self, pose: Array, keys: tuple[PRNGKey, ...]) -> tuple[Array, Array, str, bool]:
         """Genotype (36,), its predicted disagreement, the mode, and whether it may be archived."""
@@ -482,6 +499,7 @@ class Runner:
         cfg = self.config
         keys = self._keys()
         pose = self.world.pose
+        self.last_selection = None
         params, disagreement, mode, archivable = self._choose(pose, keys)
         result = self.world.execute(params)
         ledger, out = _record(
@@ -489,6 +507,8 @@ class Runner:
             cfg.model.model_step,
         )
         self.arrays = ledger.into(self.arrays)
+        if self.last_selection is not None:
+            out = {**out, "passing": self.last_selection.num_safe}
         out = jax.device_get(out)  # one host read of every scalar the counters and the row need
         reset = needs_reset(self.reset_rule, float(out["end_distance"]), cfg.arena.reset_margin, bool(out["collided"]))
         c = self.counters

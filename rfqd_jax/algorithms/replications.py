@@ -55,6 +55,7 @@ from rfqd_jax.algorithms.counters import Counters
 from rfqd_jax.algorithms.imagined_qd import ImaginationSetup, imagined_repertoire
 from rfqd_jax.algorithms.loop import (
     MODEL_BASED,
+    NO_SELECTION,
     Ledger,
     LoopArrays,
     _archive_summary,
@@ -102,18 +103,24 @@ class Choice:
         disagreement: (S,) predicted disagreement of the chosen candidates (0 otherwise).
         mode: (S,) int32 index into :data:`MODES`.
         fallback: (S,) no candidate passed the safety constraint (RF-QD).
+        passing: (S,) int32 candidates that passed the constraint where the selection policy
+            chose, ``loop.NO_SELECTION`` elsewhere.
     """
 
     params: Array
     disagreement: Array
     mode: Array
     fallback: Array
+    passing: Array
 
 
 def _uniform_choice(params: Array, mode: int) -> Choice:
     """Every seed in ``mode`` with genotypes ``params`` (S, 36)."""
     num = params.shape[0]
-    return Choice(params, jnp.zeros((num,)), jnp.full((num,), mode, jnp.int32), jnp.zeros((num,), bool))
+    return Choice(
+        params, jnp.zeros((num,)), jnp.full((num,), mode, jnp.int32), jnp.zeros((num,), bool),
+        jnp.full((num,), NO_SELECTION, jnp.int32),
+    )
 
 
 @jax.jit
@@ -200,9 +207,11 @@ def _candidate_choice(
         if algorithm == "rf_qd":
             chosen, remaining, params, disagreement = select_and_take(pose, cand, real, ar, selection, novelty_k)
             fallback = chosen.fallback & has_candidates & ~rec & ~esc
+            passing = jnp.where(has_candidates & ~rec & ~esc, chosen.num_safe, NO_SELECTION)
         else:
             remaining, params, disagreement = take(cand, _uniform_slot(key, cand.mask))
             fallback = jnp.zeros((), bool)
+            passing = jnp.asarray(NO_SELECTION)
         to_recovery = rec | (fallback & recovery_fallback)
         execute_candidate = has_candidates & ~to_recovery & ~esc
         other = jnp.where(esc, escape, jnp.where(to_recovery, recovery, offspring))
@@ -212,6 +221,7 @@ def _candidate_choice(
             disagreement=jnp.where(execute_candidate, disagreement, 0.0),
             mode=jnp.where(esc, ESCAPE, mode).astype(jnp.int32),
             fallback=fallback,
+            passing=passing.astype(jnp.int32),
         )
         return choice, tree_where(execute_candidate, remaining, cand)
 
@@ -411,7 +421,7 @@ class BatchedRunner:
             Ledger.of(self.arrays), choice, result, self.arena, self.arrays.candidates.mask, cfg.model.model_step
         )
         self.arrays = ledger.into(self.arrays)
-        out = jax.device_get({**recorded, "mode": choice.mode, "fallback": choice.fallback})
+        out = jax.device_get({**recorded, "mode": choice.mode, "fallback": choice.fallback, "passing": choice.passing})
         reset = self._count(out)
         if reset.any():
             self.world.reset(reset)

@@ -68,6 +68,19 @@ def test_the_log_counts_the_candidates_left_in_the_buffer():
             assert row["candidates"] == before["candidates"]
     assert taken >= 5 and max(r["candidates"] for r in rows) > 1
     assert rows[-1]["candidates"] == int(jnp.sum(runner.arrays.candidates.mask))
+    # passing_candidates: the policy's count where it chose, within the buffer it chose from
+    # (refilled or not), none where it did not; 0 exactly where no candidate passed (a fallback)
+    for before, row in zip(rows[19:], rows[20:]):
+        passing = row["passing_candidates"]
+        if row["mode"] != "candidate":
+            assert passing is None or row["fallbacks"] > before["fallbacks"], row
+            continue
+        assert passing is not None and 0 <= passing <= runner.config.imagination.candidate_capacity
+        if row["refills"] == before["refills"]:
+            assert passing <= before["candidates"]
+        assert (passing == 0) == (row["fallbacks"] > before["fallbacks"])
+    assert all(r["passing_candidates"] is None for r in rows[:20])
+    assert sum(r["passing_candidates"] or 0 for r in rows) > 0
 
 
 def test_no_recompilation_inside_the_loop():
