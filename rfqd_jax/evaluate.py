@@ -4,13 +4,17 @@ Every elite of ``RUN_DIR/archive.npz`` is executed again from the reset pose —
 MJX (default) and/or one by one on the MuJoCo C backend — and the re-measured descriptors
 and fitnesses are inserted into an empty archive of the same shape. Reported: the archive's
 own QD-score and coverage beside the true ones, and how far the descriptors moved. The
-numbers are printed and written to ``RUN_DIR/evaluation.json``; ``--video N`` also renders
-the N fittest elites to ``RUN_DIR/videos/`` (headless EGL).
+numbers are printed and written to ``RUN_DIR/evaluation.json``, one entry per backend: a later
+call with another backend adds its entry beside the earlier one (and replaces only its own),
+as long as the archive is the one they measured (``archive_sha256``). ``--video N`` also
+renders the N fittest elites to ``RUN_DIR/videos/`` (headless EGL). Every file written is
+named on stdout.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
 from pathlib import Path
@@ -73,6 +77,7 @@ def evaluate_run(run_dir: Path, backends: list[str], batch: int = 256) -> dict[s
     )
     own_stats = archive_stats(own)
     report: dict[str, Any] = {
+        "archive_sha256": archive_digest(run_dir),
         "elites": int(filled.sum()),
         "archive": {"qd_score": float(own_stats.qd_score), "coverage": float(own_stats.coverage)},
     }
@@ -91,6 +96,36 @@ def evaluate_run(run_dir: Path, backends: list[str], batch: int = 256) -> dict[s
             "fitness_shift_mean": float(np.mean(np.abs(fit - archive["fitnesses"][filled]))) if len(fit) else 0.0,
         }
     return report
+
+
+def archive_digest(run_dir: Path) -> str:
+    """SHA-256 of ``run_dir/archive.npz``: which archive an evaluation measured."""
+    return hashlib.sha256((run_dir / "archive.npz").read_bytes()).hexdigest()
+
+
+def merge_reports(earlier: dict[str, Any] | None, report: dict[str, Any]) -> dict[str, Any]:
+    """``report`` with the other backends' entries (and videos) of ``earlier`` kept, if both measured the same archive.
+
+    An ``earlier`` report of another archive (the run was resumed or extended since), or of none
+    (written before the digest was recorded), is dropped whole: its numbers no longer describe
+    ``archive.npz``.
+    """
+    if not earlier or earlier.get("archive_sha256") != report["archive_sha256"]:
+        return report
+    return {**earlier, **report}
+
+
+EPILOG = """printed columns, one row per archive:
+  archive     the run's own archive: QD-score and coverage as logged, each elite measured in
+              the reset-free run from wherever the robot stood
+  mjx/mujoco  the same elites re-executed from the reset pose on that backend and inserted into
+              an empty archive of the same cells: the true QD-score and coverage
+  QD-score    sum over filled cells of (fitness + pi), fitnesses lying in [-pi, 0]; as in metrics.csv
+  coverage    filled cells / all cells, in percent
+  desc shift  median / largest distance (m) between an elite's logged descriptor and its
+              re-executed one: how much the reset-free start states moved the behaviours
+evaluation.json holds these numbers (and valid counts, mean shifts) per backend, plus the archive's
+SHA-256; --video N names its GIFs."""
 
 
 def render_elites(run_dir: Path, count: int) -> list[str]:
@@ -119,9 +154,15 @@ def render_elites(run_dir: Path, count: int) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point; returns the exit status."""
-    parser = argparse.ArgumentParser(prog="python -m rfqd_jax.evaluate", description=__doc__.split("\n\n")[0])
-    parser.add_argument("run_dir", type=Path)
-    parser.add_argument("--backend", choices=["mjx", "mujoco", "both"], default="mjx")
+    parser = argparse.ArgumentParser(
+        prog="python -m rfqd_jax.evaluate", description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EPILOG,
+    )
+    parser.add_argument("run_dir", type=Path, help="a run's directory holding archive.npz and config.yaml")
+    parser.add_argument(
+        "--backend", choices=["mjx", "mujoco", "both"], default="mjx",
+        help="simulator(s) re-executing the elites: mjx (batched, default), mujoco (the C library, one by one), both",
+    )
     parser.add_argument("--batch", type=int, default=256, help="MJX robots per batch")
     parser.add_argument("--video", type=int, default=0, metavar="N", help="render the N fittest elites to RUN_DIR/videos/*.gif")
     args = parser.parse_args(argv)
@@ -136,7 +177,12 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_ERROR
     if args.video:
         report["videos"] = render_elites(args.run_dir, args.video)
-    (args.run_dir / "evaluation.json").write_text(json.dumps(report, indent=2))
+    path = args.run_dir / "evaluation.json"
+    try:
+        earlier = json.loads(path.read_text()) if path.exists() else None
+    except ValueError:
+        earlier = None  # a damaged file is rewritten
+    path.write_text(json.dumps(merge_reports(earlier, report), indent=2))
     print(f"{'':<10} {'QD-score':>10} {'coverage':>9} {'desc shift (median/max, m)':>28}")
     print(f"{'archive':<10} {report['archive']['qd_score']:>10.1f} {100 * report['archive']['coverage']:>8.2f}%")
     for backend in backends:
@@ -145,6 +191,9 @@ def main(argv: list[str] | None = None) -> int:
             f"{backend:<10} {r['qd_score']:>10.1f} {100 * r['coverage']:>8.2f}% "
             f"{r['descriptor_shift_median']:>13.3f} / {r['descriptor_shift_max']:.3f}"
         )
+    print(f"wrote {path}")
+    for video in report.get("videos", []):
+        print(f"wrote {video}")
     return 0
 
 

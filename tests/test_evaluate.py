@@ -40,16 +40,50 @@ def test_cli_writes_the_report_and_rejects_an_empty_dir(tmp_path):
     assert main([str(tmp_path / "missing")]) == 2
 
 
-def test_video_of_the_fittest_elites(tmp_path):
+def test_video_of_the_fittest_elites(tmp_path, capsys):
     from PIL import Image
 
     _finished_run(tmp_path)
     assert main([str(tmp_path), "--backend", "mujoco", "--video", "2"]) == 0
     videos = sorted((tmp_path / "videos").glob("*.gif"))
     assert len(videos) == 2
+    written = [line.removeprefix("wrote ") for line in capsys.readouterr().out.splitlines() if line.startswith("wrote ")]
+    assert sorted(written) == sorted([str(tmp_path / "evaluation.json"), *map(str, videos)])
+    assert json.loads((tmp_path / "evaluation.json").read_text())["videos"] == [p for p in written if p.endswith(".gif")]
     gif = Image.open(videos[0])
     assert gif.n_frames == (50 + 300) // 4 + 1  # settle + gait control steps, every 4th
     first, last = np.asarray(gif.convert("RGB")), None
     gif.seek(gif.n_frames - 1)
     last = np.asarray(gif.convert("RGB"))
     assert first.std() > 5 and not np.array_equal(first, last)  # a real scene, and it moves
+
+
+def test_each_backend_keeps_its_own_entry_of_the_same_archive(tmp_path, capsys):
+    """A call with one backend replaces that backend's entry and keeps the others' (of the same archive)."""
+    _finished_run(tmp_path)
+    assert main([str(tmp_path), "--backend", "mujoco"]) == 0
+    path = tmp_path / "evaluation.json"
+    assert f"wrote {path}" in capsys.readouterr().out.splitlines()
+    first = json.loads(path.read_text())
+    other = {"qd_score": 1.0, "coverage": 0.5, "valid": 3}  # the entry an earlier call with MJX left
+    path.write_text(json.dumps({**first, "mjx": other, "mujoco": {"qd_score": -1.0}}))
+    assert main([str(tmp_path), "--backend", "mujoco"]) == 0
+    merged = json.loads(path.read_text())
+    assert merged["mjx"] == other and merged["mujoco"] == first["mujoco"]
+    assert merged["archive_sha256"] == first["archive_sha256"] and merged["elites"] == first["elites"]
+    # another archive (the run went on): the earlier entries no longer describe it and are dropped
+    path.write_text(json.dumps({**merged, "archive_sha256": "0" * 64}))
+    assert main([str(tmp_path), "--backend", "mujoco"]) == 0
+    assert "mjx" not in json.loads(path.read_text())
+
+
+def test_help_explains_the_printed_columns(capsys):
+    import pytest
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["--help"])
+    assert exit_.value.code == 0
+    out = " ".join(capsys.readouterr().out.split())
+    for column in ("archive the run's own archive", "mjx/mujoco the same elites re-executed from the reset pose",
+                   "QD-score sum over filled cells", "coverage filled cells / all cells", "desc shift median / largest distance (m)"):
+        assert column in out
