@@ -17,9 +17,14 @@ import yaml
 from tensorboardX import SummaryWriter
 
 from rfqd_jax.config import Config, config_to_dict
+from rfqd_jax.model.training import TrainReport
 from rfqd_jax.qd.repertoire import Repertoire
 
 SCALARS = ("qd_score", "coverage", "num_filled", "steps_outside", "resets", "recovery_steps", "collisions", "fallbacks", "falls")
+"""Row columns logged to TensorBoard at every evaluation under their own names."""
+
+IMAGINATION_SCALARS = ("refills", "imagined_generations", "empty_imagination", "candidates", "passing_candidates")
+"""Row columns logged as ``imagination/<column>`` (``passing_candidates`` only where the policy selected)."""
 
 
 def write_config(config: Config, run_dir: Path) -> None:
@@ -55,6 +60,11 @@ def read_seeds(run_dir: Path) -> list[int] | None:
 class MetricsLog:
     """Appends one row per evaluation to ``metrics.csv`` and scalars to TensorBoard.
 
+    TensorBoard receives, at the row's evaluation, the archive and safety columns
+    (:data:`SCALARS`), the imagination's (:data:`IMAGINATION_SCALARS`, as ``imagination/...``)
+    and, at an evaluation that retrained the model, its losses (:func:`training_scalars`, as
+    ``model/...``).
+
     A continued run keeps the columns of the file it continues: a column that a later version
     logs and the run's earlier rows lack is left out of it (warned once), so that the rows stay
     aligned with the header; a column the file has and a row lacks stays empty.
@@ -74,17 +84,70 @@ class MetricsLog:
             self._writer.writeheader()
         self._tb = SummaryWriter(str(run_dir / "tensorboard"))
 
-    def append(self, row: dict[str, Any]) -> None:
-        """Write one row (flushed, so a killed run loses nothing already logged)."""
+    def append(self, row: dict[str, Any], train_report: TrainReport | None = None) -> None:
+        """Write one row (flushed, so a killed run loses nothing already logged); ``train_report``:
+        the retraining this evaluation ran, if it ran one."""
         self._writer.writerow(row)
         self._file.flush()
+        step = row["evaluation"]
         for key in SCALARS:
-            self._tb.add_scalar(key, row[key], row["evaluation"])
+            self._tb.add_scalar(key, row[key], step)
+        for key in IMAGINATION_SCALARS:
+            if row.get(key) is not None:
+                self._tb.add_scalar(f"imagination/{key}", row[key], step)
+        if train_report is not None:
+            for key, value in training_scalars(train_report).items():
+                self._tb.add_scalar(f"model/{key}", value, step)
 
     def close(self) -> None:
         """Flush and close both sinks."""
         self._file.close()
         self._tb.close()
+
+
+def training_scalars(report: TrainReport) -> dict[str, float]:
+    """One retraining's numbers for TensorBoard.
+
+    ``train_nll``: mean training NLL of the last epoch; ``holdout_mse`` / ``holdout_nll``: the
+    stopping set's MSE and NLL at the kept (best) epoch; ``initial_holdout_mse``: before
+    training; ``epochs``, ``best_epoch``, ``train_transitions``, ``holdout_transitions``,
+    ``seconds``. The stopping set is the hold-out set, or the training set when the hold-out
+    set is empty (``report.stopping_set``).
+    """
+    out = {
+        "holdout_mse": float(report.best_loss),
+        "initial_holdout_mse": float(report.initial_loss),
+        "epochs": float(report.epochs),
+        "best_epoch": float(report.best_epoch),
+        "train_transitions": float(report.num_train),
+        "holdout_transitions": float(report.num_holdout),
+        "seconds": float(report.seconds),
+    }
+    if report.holdout_nll:
+        out["holdout_nll"] = float(report.holdout_nll[min(report.best_epoch, len(report.holdout_nll) - 1)])
+    if report.train_nll:
+        out["train_nll"] = float(report.train_nll[-1])
+    return out
+
+
+def read_scalars(tensorboard_dir: Path) -> dict[str, list[tuple[int, float]]]:
+    """Every scalar in the TensorBoard event files of ``tensorboard_dir``: tag -> [(step, value)] in file order.
+
+    Reads the TFRecord framing (length, its CRC, the event, its CRC) without checking the CRCs.
+    """
+    from tensorboardX.proto.event_pb2 import Event
+
+    out: dict[str, list[tuple[int, float]]] = {}
+    for path in sorted(Path(tensorboard_dir).glob("events.out.tfevents.*")):
+        data = path.read_bytes()
+        at = 0
+        while at + 12 <= len(data):
+            length = int.from_bytes(data[at : at + 8], "little")
+            event = Event.FromString(data[at + 12 : at + 12 + length])
+            at += 12 + length + 4
+            for value in event.summary.value:
+                out.setdefault(value.tag, []).append((int(event.step), float(value.simple_value)))
+    return out
 
 
 def read_metrics(run_dir: Path) -> list[dict[str, Any]]:
