@@ -124,6 +124,13 @@ def has_checkpoint(run_dir: Path) -> bool:
     return root.is_dir() and any(p.is_dir() and p.name.isdigit() for p in root.iterdir())
 
 
+def checkpoint_steps(run_dir: Path) -> list[int]:
+    """The evaluations of the committed checkpoints in ``run_dir``, oldest first, found as
+    :func:`has_checkpoint` finds them (no manager opened)."""
+    root = Path(run_dir) / "checkpoints"
+    return sorted(int(p.name) for p in root.iterdir() if p.is_dir() and p.name.isdigit()) if root.is_dir() else []
+
+
 class _Damaged(Exception):
     """A checkpoint that cannot be trusted (the reason is the message)."""
 

@@ -2,15 +2,27 @@
 
 Without ``--config`` the packaged quickstart config (a short RF-QD run on the CPU) is used.
 The run directory (``loop.run_dir`` or ``--run-dir``) receives ``config.yaml``,
-``metrics.csv`` (one row per real evaluation), ``tensorboard/``, ``checkpoints/`` (at
-evaluation 0, every ``loop.checkpoint_every`` evaluations and on SIGINT/SIGTERM, last
-``loop.keep_checkpoints`` kept), ``archive.npz`` and the plots ``archive.png``,
-``trajectory.png`` and ``curves.png``. ``--resume RUN_DIR`` continues a run from its newest
-intact checkpoint, exactly as the uninterrupted run would have gone on; ``--resume RUN_DIR
-loop.budget=N`` extends a finished run to N evaluations (the ``loop`` bookkeeping keys may change
-on resume, any other setting needs ``--allow-config-change``, and one that resizes the run
-state is refused even with it). An invalid config
-prints one line naming the key and what is allowed, and exits with status 2.
+``metrics.csv`` (one row per real evaluation), ``tensorboard/`` (the archive and safety
+numbers per evaluation, the imagination's refills, imagined generations and candidates passing
+the safety constraint, and the model's training and hold-out losses at every retraining),
+``checkpoints/`` (at evaluation 0, every ``loop.checkpoint_every`` evaluations and on
+SIGINT/SIGTERM, last ``loop.keep_checkpoints`` kept), ``archive.npz`` and the plots
+``archive.png``, ``trajectory.png`` and ``curves.png``. ``--resume RUN_DIR`` continues a run from
+its newest intact checkpoint, exactly as the uninterrupted run would have gone on; ``--resume
+RUN_DIR loop.budget=N`` extends a finished run to N evaluations (the ``loop`` bookkeeping keys
+may change on resume, any other setting needs ``--allow-config-change``, and one that resizes the
+run state is refused even with it); ``--resume`` of a finished run says so and exits 0. A new run
+into a directory that holds one is refused before anything is built. An invalid config prints
+one line naming the key and what is allowed (the closest key for an unknown one), and exits
+with status 2. ``--print-config`` prints the resolved config (schema defaults, ``--config``,
+overrides) as YAML and exits; ``--help`` lists every config section and key.
+
+Console: with stderr a terminal a progress bar; otherwise (or with ``--no-progress``) one line
+every ``loop.log_every`` evaluations (evaluation/budget, QD-score, coverage, resets, steps
+outside, evaluations/s, ETA) on stderr. Every run ends with a summary on stdout (budget reached
+or stopped, QD-score, coverage, resets, steps outside, recovery steps, wall time, where the
+files are). Exit status: 0 done, 2 a config or run-directory error, 130 stopped by SIGINT
+(Ctrl-C), 143 stopped by SIGTERM; a stopped run has checkpointed and written its results.
 
 ``--seeds SPEC`` (e.g. ``0-9`` or ``0,3,7``) runs those seeds as batched replications in one
 process (:class:`~rfqd_jax.algorithms.replications.BatchedRunner`): seed ``s`` writes the
@@ -31,13 +43,12 @@ from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
-import numpy as np
-
 from rfqd_jax.config import Config, ConfigError, load_config
 
 if TYPE_CHECKING:
     from rfqd_jax.arenas import Arena
     from rfqd_jax.checkpoint import AnyRunner, RunCheckpoints
+    from rfqd_jax.progress import Progress
     from rfqd_jax.qd.repertoire import Repertoire
 
 EXIT_CONFIG_ERROR = 2
@@ -52,19 +63,47 @@ def default_config_path() -> str:
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="python -m rfqd_jax.train", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m rfqd_jax.train", description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter, epilog=_help_epilog(),
+    )
     parser.add_argument("--config", default=None, help="YAML config (default: the packaged quickstart)")
     parser.add_argument("--run-dir", default=None, help="overrides loop.run_dir")
     parser.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue the run in RUN_DIR")
     parser.add_argument("--allow-config-change", action="store_true", help="resume even if the config differs")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar (logs only)")
+    parser.add_argument(
+        "--no-progress", action="store_true",
+        help="no progress bar: a line every loop.log_every evaluations instead (also when stderr is not a terminal)",
+    )
+    parser.add_argument(
+        "--print-config", action="store_true",
+        help="print the resolved config (defaults, --config, overrides; a resumed run's own) as YAML and exit",
+    )
     parser.add_argument(
         "--seeds", default=None, metavar="SPEC",
         help="batched replications: run these seeds in one process, e.g. 0-9 or 0,3,7 (comma-separated "
         "seeds and FIRST-LAST ranges); seed s writes RUN_DIR/seed<s>/; the config's seed is ignored",
     )
     parser.add_argument("overrides", nargs="*", help="KEY=VALUE settings, e.g. loop.budget=200 arena.kind=room")
-    return parser.parse_args(argv)
+    return parser.parse_intermixed_args(argv)  # KEY=VALUE settings before and after the flags
+
+
+def _help_epilog() -> str:
+    """``--help``'s list of config sections and keys (with the schema's defaults), and the exit statuses."""
+    import textwrap
+
+    from rfqd_jax.config import describe_schema
+
+    head = (
+        "config keys, set with KEY=VALUE (e.g. loop.budget=2000); the schema's defaults are shown (the "
+        "packaged quickstart sets some others), --print-config shows the values a run would use:"
+    )
+    status = (
+        "exit status: 0 the run reached its budget (or was already finished), 2 a config or run-directory "
+        "error, 130 stopped by SIGINT (Ctrl-C), 143 stopped by SIGTERM; a stopped run has checkpointed "
+        "(--resume RUN_DIR continues it)"
+    )
+    return f"{textwrap.fill(head, 100)}\n{describe_schema()}\n\n{textwrap.fill(status, 100)}"
 
 
 def parse_seeds(spec: str) -> list[int]:
@@ -130,8 +169,12 @@ class _StopRequest:
     that swallows the signal meant to stop it.
     """
 
+    signum: int | None = None
+    """The signal that asked the run to stop (None: none did)."""
+
     def __enter__(self) -> "_StopRequest":
         self.requested = False
+        self.signum = None
         self._previous = {sig: signal.signal(sig, self._handle) for sig in (signal.SIGINT, signal.SIGTERM)}
         return self
 
@@ -141,10 +184,24 @@ class _StopRequest:
 
     def _handle(self, signum: int, frame: object) -> None:
         self.requested = True
+        self.signum = signum
+
+    @property
+    def name(self) -> str | None:
+        """The stopping signal's name (``SIGINT``), None if none stopped the run."""
+        return None if self.signum is None else signal.Signals(self.signum).name
 
 
-def run(config: Config, progress: bool = True, resume: bool = False, allow_config_change: bool = False) -> Path:
-    """Execute (or continue) the run of ``config``; returns its run directory."""
+def run(
+    config: Config, progress: bool = True, resume: bool = False, allow_config_change: bool = False,
+    stop: _StopRequest | None = None,
+) -> Path:
+    """Execute (or continue) the run of ``config``; returns its run directory.
+
+    ``progress``: a progress bar, else a line every ``loop.log_every`` evaluations (stderr);
+    a summary goes to stdout at the end either way. ``stop``: the request whose ``signum``
+    tells the caller which signal, if any, stopped the run.
+    """
     from rfqd_jax.algorithms.loop import Runner
     from rfqd_jax.checkpoint import RunCheckpoints
     from rfqd_jax.run_log import write_config
@@ -155,10 +212,45 @@ def run(config: Config, progress: bool = True, resume: bool = False, allow_confi
     checkpoints = RunCheckpoints(run_dir, config.loop.keep_checkpoints)
     rows = _begin(runner, checkpoints, run_dir, [run_dir], resume, allow_config_change)
     write_config(config, run_dir)
-    with _StopRequest() as stop:  # a signal during the results' writing waits for it too
-        _execute(runner, checkpoints, run_dir, [run_dir], rows, progress, lambda: [runner.step()], stop)
+    with stop or _StopRequest() as stop:  # a signal during the results' writing waits for it too
+        watch = _execute(runner, checkpoints, run_dir, [run_dir], rows, progress, lambda: [runner.step()], stop)
         _write_results(config, run_dir, runner.arrays.real, runner.arena, rows[0])
+    _summarise(watch, runner.evaluation, run_dir, None, stop)
     return run_dir
+
+
+def refuse_existing_run(run_dir: Path, dirs: list[Path]) -> None:
+    """Refuse a new run into ``run_dir`` (logging to ``dirs``) if it holds one: a checkpoint or a ``metrics.csv``.
+
+    Cheap (it lists files), so the CLI calls it before the runner is built.
+
+    Raises:
+        CheckpointError: ``run_dir`` holds a run.
+    """
+    from rfqd_jax.checkpoint import CheckpointError, has_checkpoint
+
+    if has_checkpoint(run_dir) or any((d / "metrics.csv").exists() for d in [run_dir, *dirs]):
+        raise CheckpointError(f"{run_dir} already holds a run: continue it with --resume {run_dir} or pick another --run-dir")
+
+
+def finished_message(run_dir: Path, budget: int, seeds: list[int] | None) -> str | None:
+    """The line that says the run in ``run_dir`` has spent ``budget``; None if it has not.
+
+    Finished: its newest checkpoint is at ``budget`` and its results (``archive.npz``, every
+    seed's for batched replications) are written. Cheap (it lists files), for the CLI to answer
+    ``--resume`` of a finished run before building anything.
+    """
+    from rfqd_jax.checkpoint import checkpoint_steps
+    from rfqd_jax.run_log import seed_dir
+
+    steps = checkpoint_steps(run_dir)
+    dirs = [run_dir] if seeds is None else [seed_dir(run_dir, s) for s in seeds]
+    if not steps or steps[-1] != budget or not all((d / "archive.npz").exists() for d in dirs):
+        return None
+    return (
+        f"{run_dir} is finished: budget reached ({budget}/{budget} evaluations); "
+        f"extend it with --resume {run_dir} loop.budget=N (N > {budget})"
+    )
 
 
 def _begin(
@@ -172,12 +264,10 @@ def _begin(
     Raises:
         CheckpointError: a new run into a directory that holds one, or no intact checkpoint to resume.
     """
-    from rfqd_jax.checkpoint import CheckpointError
     from rfqd_jax.run_log import read_metrics, truncate_metrics
 
     if not resume:
-        if checkpoints.steps() or any((d / "metrics.csv").exists() for d in [run_dir, *dirs]):
-            raise CheckpointError(f"{run_dir} already holds a run: continue it with --resume {run_dir} or pick another --run-dir")
+        refuse_existing_run(run_dir, dirs)
         checkpoints.save(runner)  # evaluation 0: a run killed before its first checkpoint can still be resumed
         return [[] for _ in dirs]
     restored = checkpoints.restore(runner, allow_config_change)
@@ -199,55 +289,59 @@ def _execute(
     progress: bool,
     step: Callable[[], list[dict[str, Any]]],
     stop: _StopRequest,
-) -> None:
+) -> Progress:
     """Step ``runner`` until its budget is spent or ``stop`` is requested, then checkpoint where it stopped.
 
     ``step`` executes one evaluation and returns one log row per directory of ``dirs``; each row
-    is appended to that directory's ``metrics.csv`` and to its list in ``rows``. A checkpoint is
-    saved every ``loop.checkpoint_every`` evaluations.
+    is appended to that directory's ``metrics.csv`` and TensorBoard log (with the model's losses
+    at a retraining) and to its list in ``rows``. A checkpoint is saved every
+    ``loop.checkpoint_every`` evaluations. ``progress``: a bar, else a line every
+    ``loop.log_every`` evaluations. Returns the :class:`~rfqd_jax.progress.Progress` that timed it.
     """
-    from tqdm import tqdm
-
+    from rfqd_jax.progress import Progress
     from rfqd_jax.run_log import MetricsLog
 
     loop = runner.config.loop
     logs: list[MetricsLog] = []  # opened at the first rows: their columns are the rows'
-    bar = tqdm(total=loop.budget, initial=runner.evaluation, unit="eval", disable=not progress, dynamic_ncols=True)
+    watch = Progress(loop.budget, runner.evaluation, loop.log_every, bar=progress)
+    if rows[0]:
+        watch.last_rows = [r[-1] for r in rows]
     try:
         while not runner.done and not stop.requested:
             step_rows = [{k: v for k, v in row.items() if k != "seed"} for row in step()]
             logs = logs or [MetricsLog(d, list(step_rows[0])) for d in dirs]
-            for log, dir_rows, row in zip(logs, rows, step_rows):
-                log.append(row)
+            reports = _train_reports(runner)
+            for log, dir_rows, row, report in zip(logs, rows, step_rows, reports):
+                retrained = row["retrains"] > (dir_rows[-1]["retrains"] if dir_rows else 0)
+                log.append(row, report if retrained else None)
                 dir_rows.append(row)
-            bar.update(1)
             if runner.evaluation % loop.checkpoint_every == 0:
                 checkpoints.save(runner)
-            if runner.evaluation % loop.log_every == 0 or runner.done:
-                bar.set_postfix(**_postfix(step_rows))
+            watch.update(runner.evaluation, step_rows)
     finally:
-        bar.close()
+        watch.close()
         for log in logs:
             log.close()
     if runner.evaluation not in checkpoints.steps():
         checkpoints.save(runner)
-    if stop.requested:
-        print(f"stopped at evaluation {runner.evaluation}; continue with --resume {run_dir}")
+    return watch
 
 
-def _postfix(step_rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """The progress bar's summary of one evaluation's rows (one per seed).
+def _train_reports(runner: AnyRunner) -> list[Any]:
+    """The last retraining's report of each of the runner's runs (one per seed; None before the first)."""
+    from rfqd_jax.algorithms.replications import BatchedRunner
 
-    Coverage and QD-score are the mean over seeds; the safety counters are summed.
-    """
-    total = {key: sum(r[key] for r in step_rows) for key in ("steps_outside", "resets", "recovery_steps")}
-    summary: dict[str, Any] = {"seeds": len(step_rows)} if len(step_rows) > 1 else {}
-    summary.update(
-        cov=f"{100 * np.mean([r['coverage'] for r in step_rows]):.1f}%",
-        qd=f"{np.mean([r['qd_score'] for r in step_rows]):.0f}",
-        out=total["steps_outside"], resets=total["resets"], rec=total["recovery_steps"],
-    )
-    return summary
+    if isinstance(runner, BatchedRunner):
+        return list(runner.last_train_reports) or [None] * len(runner.seeds)
+    return [runner.last_train_report]
+
+
+def _summarise(watch: Progress, evaluation: int, run_dir: Path, seeds: list[int] | None, stop: _StopRequest) -> None:
+    """Print the end-of-run summary (:func:`~rfqd_jax.progress.summary_lines`) to stdout."""
+    from rfqd_jax.progress import summary_lines
+
+    lines = summary_lines(evaluation, watch.budget, watch.last_rows, watch.seconds(), run_dir, seeds, stop.name)
+    print("\n".join(lines), flush=True)
 
 
 def _write_results(config: Config, run_dir: Path, real: Repertoire, arena: Arena, rows: list[dict[str, Any]]) -> None:
@@ -269,12 +363,14 @@ def seed_config(config: Config, run_dir: Path, seed: int) -> Config:
 
 
 def run_batched(
-    config: Config, seeds: list[int], progress: bool = True, resume: bool = False, allow_config_change: bool = False
+    config: Config, seeds: list[int], progress: bool = True, resume: bool = False, allow_config_change: bool = False,
+    stop: _StopRequest | None = None,
 ) -> Path:
     """Execute (or continue) ``seeds`` of ``config`` as batched replications; returns the run directory.
 
     Seed ``s``'s directory receives the files :func:`run` writes for ``seed=s``; the run
     directory holds the shared ``config.yaml``, ``seeds.yaml`` and the checkpoints of all seeds.
+    ``progress`` and ``stop`` as in :func:`run`.
 
     Raises:
         ConfigError: ``parallel.distributed`` (one process writes all seeds' files), or a
@@ -303,17 +399,31 @@ def run_batched(
     for s, d in zip(seeds, dirs):
         d.mkdir(exist_ok=True)
         write_config(seed_config(config, run_dir, s), d)
-    with _StopRequest() as stop:  # as in run()
-        _execute(runner, checkpoints, run_dir, dirs, rows, progress, runner.step, stop)
+    with stop or _StopRequest() as stop:  # as in run()
+        watch = _execute(runner, checkpoints, run_dir, dirs, rows, progress, runner.step, stop)
         for i, (s, d) in enumerate(zip(seeds, dirs)):
             real, arena = take_seed(runner.arrays.real, i), take_seed(runner.arena, i)
             _write_results(seed_config(config, run_dir, s), d, real, arena, rows[i])
+    _summarise(watch, runner.evaluation, run_dir, seeds, stop)
     return run_dir
+
+
+EXIT_SIGNAL = 128
+"""A run stopped by a signal exits with this plus the signal's number (130 for SIGINT, 143 for SIGTERM)."""
 
 
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point; returns the exit status."""
     args = parse_args(argv)
+    try:
+        return _main(args)
+    except KeyboardInterrupt:  # Ctrl-C while the run was being set up, before its loop handles it
+        print("interrupted before the run started: nothing to checkpoint", file=sys.stderr)
+        return EXIT_SIGNAL + signal.SIGINT
+
+
+def _main(args: argparse.Namespace) -> int:
+    """:func:`main` after the arguments are parsed."""
     try:
         seeds = batch_seeds(args)
     except ValueError as err:
@@ -327,15 +437,36 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as err:
         print(f"config error: {err}", file=sys.stderr)
         return EXIT_CONFIG_ERROR
-    from rfqd_jax.checkpoint import CheckpointError
+    if args.print_config:
+        import yaml
 
+        from rfqd_jax.config import config_to_dict
+
+        print(yaml.safe_dump(config_to_dict(config), sort_keys=False), end="")
+        return 0
+    from rfqd_jax.checkpoint import CheckpointError
+    from rfqd_jax.run_log import seed_dir
+
+    run_dir = Path(config.loop.run_dir)
+    resume, allow = args.resume is not None, args.allow_config_change
+    if resume:
+        finished = finished_message(run_dir, config.loop.budget, seeds)
+        if finished is not None:
+            print(finished)
+            return 0
+    else:
+        try:
+            refuse_existing_run(run_dir, [run_dir] if seeds is None else [seed_dir(run_dir, s) for s in seeds])
+        except CheckpointError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return EXIT_CONFIG_ERROR
     progress = not args.no_progress and (sys.stderr.isatty() or os.environ.get("RFQD_PROGRESS") == "1")
+    stop = _StopRequest()
     try:
-        resume, allow = args.resume is not None, args.allow_config_change
         if seeds is None:
-            run_dir = run(config, progress, resume=resume, allow_config_change=allow)
+            run_dir = run(config, progress, resume=resume, allow_config_change=allow, stop=stop)
         else:
-            run_dir = run_batched(config, seeds, progress, resume=resume, allow_config_change=allow)
+            run_dir = run_batched(config, seeds, progress, resume=resume, allow_config_change=allow, stop=stop)
     except ConfigError as err:  # settings only the runner can check (e.g. parallel.devices)
         print(f"config error: {err}", file=sys.stderr)
         return EXIT_CONFIG_ERROR
@@ -343,7 +474,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_CONFIG_ERROR
     print(f"run directory: {run_dir}")
-    return 0
+    return 0 if stop.signum is None else EXIT_SIGNAL + stop.signum
 
 
 if __name__ == "__main__":

@@ -204,7 +204,7 @@ def test_batched_damaged_checkpoint_is_refused(tmp_path):
         data = bytearray(victim.read_bytes())
         data[len(data) // 2 : len(data) // 2 + 64] = bytes(64)
         victim.write_bytes(bytes(data))
-    resumed = _train("--resume", str(run_dir), timeout=300)
+    resumed = _train("--resume", str(run_dir), "loop.budget=5", timeout=300)  # extended: a finished run is not restored
     assert resumed.returncode == 2
     assert "error: no intact checkpoint to resume from (damaged: [3, 0])" in resumed.stderr
     assert "checkpoint 3 is damaged (file digest mismatch)" in resumed.stdout
@@ -240,3 +240,226 @@ def test_seeds_contradicting_the_run_to_resume_are_refused(tmp_path):
     proc = _train("--resume", str(batched), "--seeds", "0-2", timeout=120)
     assert proc.returncode == 2 and "holds seeds [0, 1]; resume it without --seeds" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+# --------------------------------------------------------------------------- console, in process
+
+import contextlib  # noqa: E402
+import io  # noqa: E402
+import re  # noqa: E402
+
+from rfqd_jax.checkpoint import checkpoint_steps  # noqa: E402
+from rfqd_jax.run_log import read_metrics, read_scalars  # noqa: E402
+from rfqd_jax.train import main  # noqa: E402
+from tests.helpers import SMALL_CIRCLE  # noqa: E402
+
+RUN = [*TINY, *SMALL_CIRCLE, "loop.budget=14", "--no-progress"]
+"""An RF-QD run with retrainings at evaluations 8 and 14 (``loop.random_init=8``, ``loop.retrain_every=6``)."""
+
+
+def _main(*args: str) -> tuple[int, str, str]:
+    """``train.main(args)`` in this process: its exit status, stdout and stderr."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        status = main(list(args))
+    return status, out.getvalue(), err.getvalue()
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    """A sequential and a batched (seeds 0, 1) run of :data:`RUN`: (run directory, status, stdout, stderr) each."""
+    root = tmp_path_factory.mktemp("console")
+    return {
+        "sequential": (root / "seq", *_main("--run-dir", str(root / "seq"), *RUN, "loop.log_every=4")),
+        "batched": (root / "bat", *_main("--run-dir", str(root / "bat"), "--seeds", "0-1", *RUN, "loop.log_every=7")),
+    }
+
+
+LINE = re.compile(
+    r"evaluation (\d+)/14  QD-score (\S+)  coverage (\S+)%  resets (\d+)  steps outside (\d+)  (\S+) eval/s  ETA (\d+:\d\d:\d\d)(.*)"
+)
+
+
+def _expected(rows: list[dict]) -> tuple[str, str, int, int, int]:
+    """QD-score and coverage (mean over seeds) as printed, resets, steps outside, recovery steps (summed)."""
+    qd = f"{np.mean([r['qd_score'] for r in rows]):.1f}"
+    cov = f"{100 * np.mean([r['coverage'] for r in rows]):.1f}"
+    return qd, cov, *(sum(r[k] for r in rows) for k in ("resets", "steps_outside", "recovery_steps"))
+
+
+@pytest.mark.parametrize("kind,every,seeds", [("sequential", 4, None), ("batched", 7, [0, 1])])
+def test_a_run_without_a_bar_logs_every_n_evaluations_and_ends_with_a_summary(finished, kind, every, seeds):
+    run_dir, status, out, err = finished[kind]
+    assert status == 0, err[-2000:]
+    logs = [read_metrics(run_dir)] if seeds is None else [read_metrics(run_dir / f"seed{s}") for s in seeds]
+    lines = [m for m in map(LINE.fullmatch, err.splitlines()) if m]
+    assert [int(m[1]) for m in lines] == sorted({*range(every, 15, every), 14})
+    for m in lines:
+        evaluation = int(m[1])
+        qd, cov, resets, outside, _ = _expected([log[evaluation - 1] for log in logs])
+        assert (m[2], m[3], int(m[4]), int(m[5])) == (qd, cov, resets, outside)
+        assert float(m[6]) > 0
+        assert m[8] == ("" if seeds is None else "  (2 seeds: mean QD-score and coverage, summed counts)")
+    assert lines[-1][7] == "0:00:00"
+    qd, cov, resets, outside, recovery = _expected([log[-1] for log in logs])
+    summary = out.splitlines()
+    assert re.fullmatch(r"budget reached: 14/14 evaluations, \d+:\d\d:\d\d in this run", summary[0])
+    of = "" if seeds is None else " (mean of 2 seeds; counts summed)"
+    assert summary[1] == f"QD-score {qd}  coverage {cov}%  resets {resets}  steps outside {outside}  recovery steps {recovery}{of}"
+    assert summary[2].startswith(f"files: {run_dir}/" + ("" if seeds is None else "seed<s>/ for seeds 0,1"))
+    assert summary[3] == f"run directory: {run_dir}"
+    assert recovery > 0 and outside > 0  # the small circle made the summary's counts non-trivial
+
+
+@pytest.mark.parametrize("kind", ["sequential", "batched"])
+def test_tensorboard_gets_the_model_losses_and_the_imagination(finished, kind):
+    run_dir = finished[kind][0]
+    selected = 0
+    for d in [run_dir] if kind == "sequential" else [run_dir / "seed0", run_dir / "seed1"]:
+        scalars, rows = read_scalars(d / "tensorboard"), read_metrics(d)
+        for tag in ("holdout_mse", "initial_holdout_mse", "holdout_nll", "train_nll", "epochs", "train_transitions"):
+            assert [step for step, _ in scalars[f"model/{tag}"]] == [8, 14], tag  # once per retraining
+        for (_, best), (_, initial) in zip(scalars["model/holdout_mse"], scalars["model/initial_holdout_mse"]):
+            assert 0 < best <= initial  # early stopping keeps the best weights, epoch 0's included
+        assert all(1 <= epochs <= 4 for _, epochs in scalars["model/epochs"])  # model.max_epochs=4
+        transitions = [n for _, n in scalars["model/train_transitions"]]
+        assert transitions[0] < transitions[1]  # the second training saw six more behaviours
+        for column in ("refills", "imagined_generations", "candidates", "qd_score"):
+            tag = column if column == "qd_score" else f"imagination/{column}"
+            assert scalars[tag] == [(r["evaluation"], pytest.approx(float(r[column]))) for r in rows], column
+        passing = [(r["evaluation"], float(r["passing_candidates"])) for r in rows if r["passing_candidates"] != ""]
+        assert scalars.get("imagination/passing_candidates", []) == passing  # where the policy chose
+        selected += len(passing)
+    assert selected > 0
+
+
+@pytest.mark.parametrize("kind,seeds", [("sequential", ()), ("batched", ("--seeds", "0-1"))])
+def test_resuming_a_finished_run_says_so_and_builds_nothing(finished, kind, seeds, monkeypatch):
+    run_dir = finished[kind][0]
+    _no_runner(monkeypatch)
+    plots = {p: p.stat().st_mtime_ns for p in run_dir.rglob("*.png")}
+    status, out, err = _main("--resume", str(run_dir))
+    assert (status, err) == (0, "")
+    assert out == (
+        f"{run_dir} is finished: budget reached (14/14 evaluations); extend it with --resume {run_dir} loop.budget=N (N > 14)\n"
+    )
+    assert {p: p.stat().st_mtime_ns for p in run_dir.rglob("*.png")} == plots
+    # a new run into it is refused before a runner is built
+    status, out, err = _main("--run-dir", str(run_dir), *seeds, *RUN)
+    assert status == 2 and err == f"error: {run_dir} already holds a run: continue it with --resume {run_dir} or pick another --run-dir\n"
+
+
+def _no_runner(monkeypatch) -> None:
+    """Building a runner fails the test."""
+    from rfqd_jax.algorithms.loop import Runner
+    from rfqd_jax.algorithms.replications import BatchedRunner
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a runner was built")
+
+    monkeypatch.setattr(Runner, "__init__", refuse)
+    monkeypatch.setattr(BatchedRunner, "__init__", refuse)
+
+
+def test_a_finished_run_extends_with_a_larger_budget(finished, tmp_path):
+    run_dir = tmp_path / "run"
+    shutil.copytree(finished["sequential"][0], run_dir)
+    status, out, err = _main("--resume", str(run_dir), "loop.budget=16")
+    assert status == 0, err[-2000:]
+    assert f"resuming {run_dir} at evaluation 14" in out and "budget reached: 16/16 evaluations" in out
+    assert [r["evaluation"] for r in read_metrics(run_dir)] == list(range(1, 17))
+    assert checkpoint_steps(run_dir)[-1] == 16
+
+
+def test_a_seed_directory_with_a_log_is_refused_before_a_runner_is_built(tmp_path, monkeypatch):
+    _no_runner(monkeypatch)
+    (tmp_path / "seed1").mkdir()
+    (tmp_path / "seed1" / "metrics.csv").write_text("evaluation\n")
+    status, _, err = _main("--run-dir", str(tmp_path), "--seeds", "0-1", *RUN)
+    assert status == 2 and "already holds a run" in err and not (tmp_path / "checkpoints").exists()
+
+
+def test_ctrl_c_while_the_run_is_set_up_exits_130(tmp_path, monkeypatch):
+    from rfqd_jax.algorithms.loop import Runner
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(Runner, "__init__", interrupted)
+    status, _, err = _main("--run-dir", str(tmp_path / "run"), *RUN)
+    assert status == 130 and err == "interrupted before the run started: nothing to checkpoint\n"
+
+
+def test_print_config_prints_the_resolved_yaml_and_exits(tmp_path):
+    from rfqd_jax.config import config_to_dict, load_config
+    from rfqd_jax.train import default_config_path
+
+    config = tmp_path / "c.yaml"
+    config.write_text("loop:\n  budget: 300\nmodel:\n  ensemble_size: 3\n")
+    status, out, err = _main("--config", str(config), "--print-config", "--run-dir", str(tmp_path / "run"), "loop.budget=1e3")
+    assert (status, err) == (0, "")
+    printed = yaml.safe_load(out)
+    assert printed["loop"]["budget"] == 1000 and printed["model"]["ensemble_size"] == 3  # override over file
+    assert printed["model"]["hidden_sizes"] == [500, 500] and printed["loop"]["run_dir"] == str(tmp_path / "run")  # defaults
+    assert printed == config_to_dict(load_config(config, ["loop.budget=1000", f"loop.run_dir={tmp_path / 'run'}"]))
+    assert not (tmp_path / "run").exists()
+    status, out, _ = _main("--print-config")
+    assert status == 0 and yaml.safe_load(out) == config_to_dict(load_config(default_config_path()))
+
+
+def test_help_lists_every_config_section_and_key(capsys):
+    import dataclasses
+
+    from rfqd_jax.config import Config
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["--help"])
+    assert exit_.value.code == 0
+    out = capsys.readouterr().out
+    flat = " ".join(out.split())
+    assert "--print-config" in out and "130 stopped by SIGINT (Ctrl-C), 143 stopped by SIGTERM" in flat
+    for section in dataclasses.fields(Config):
+        value = getattr(Config(), section.name)
+        if dataclasses.is_dataclass(value):
+            assert f"\n  {section.name}: " in out
+            assert all(f"{key.name}=" in flat for key in dataclasses.fields(value))
+
+
+def test_an_unknown_key_is_one_line_naming_the_closest(tmp_path):
+    status, out, err = _main("--run-dir", str(tmp_path / "run"), "loop.budjet=3")
+    assert status == 2 and err.startswith("config error: loop.budjet: unknown key (did you mean loop.budget?)")
+    assert len(err.splitlines()) == 1 and not (tmp_path / "run").exists()
+
+
+def _rows_reach(run_dir, count: int):
+    return lambda: _logged_rows(run_dir) >= count
+
+
+def _signal_when(args: list[str], ready, sig: signal.Signals) -> subprocess.CompletedProcess:
+    """Start ``train ARGS``, send ``sig`` once ``ready()`` holds; the finished process with its output."""
+    proc = subprocess.Popen([sys.executable, "-m", "rfqd_jax.train", *args], env=ENV, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.time() + 600
+    while time.time() < deadline and proc.poll() is None and not ready():
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run finished before the signal"
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=600)
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
+
+
+def test_sigint_exits_130_and_sigterm_143_after_checkpointing(tmp_path):
+    """Ctrl-C mid-run checkpoints, writes the results and exits 130 (so ``train && evaluate`` stops);
+    SIGTERM does the same with 143; the run resumes from where each stopped."""
+    run_dir = tmp_path / "run"
+    common = [*TINY, "loop.algorithm=vanilla_qd", "loop.budget=5000", "loop.checkpoint_every=1000"]
+    stopped = _signal_when(["--run-dir", str(run_dir), *common], _rows_reach(run_dir, 3), signal.SIGINT)
+    assert stopped.returncode == 130, stopped.stderr[-2000:]
+    at = _logged_rows(run_dir)
+    assert f"stopped by SIGINT at evaluation {at}/5000" in stopped.stdout and "Traceback" not in stopped.stderr
+    assert checkpoint_steps(run_dir) == [0, at] and (run_dir / "archive.npz").exists()
+    again = _signal_when(["--resume", str(run_dir)], _rows_reach(run_dir, at + 2), signal.SIGTERM)
+    assert again.returncode == 143, again.stderr[-2000:]
+    assert f"resuming {run_dir} at evaluation {at}" in again.stdout
+    assert f"stopped by SIGTERM at evaluation {_logged_rows(run_dir)}/5000" in again.stdout
+    assert checkpoint_steps(run_dir)[-1] == _logged_rows(run_dir) > at
