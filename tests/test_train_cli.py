@@ -1,6 +1,9 @@
-"""The command line: config errors, a run directory, SIGKILL-and-resume bit for bit, batched seeds."""
+"""The command line: config errors, a run directory, SIGKILL-and-resume bit for bit, batched seeds, the console."""
 
+import contextlib
+import io
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -11,7 +14,10 @@ import numpy as np
 import pytest
 import yaml
 
-from tests.helpers import TINY
+from rfqd_jax.checkpoint import checkpoint_steps
+from rfqd_jax.run_log import read_metrics, read_scalars
+from rfqd_jax.train import main
+from tests.helpers import SMALL_CIRCLE, TINY
 
 ENV = dict(os.environ, PYTHONUNBUFFERED="1")
 
@@ -243,15 +249,6 @@ def test_seeds_contradicting_the_run_to_resume_are_refused(tmp_path):
 
 
 # --------------------------------------------------------------------------- console, in process
-
-import contextlib  # noqa: E402
-import io  # noqa: E402
-import re  # noqa: E402
-
-from rfqd_jax.checkpoint import checkpoint_steps  # noqa: E402
-from rfqd_jax.run_log import read_metrics, read_scalars  # noqa: E402
-from rfqd_jax.train import main  # noqa: E402
-from tests.helpers import SMALL_CIRCLE  # noqa: E402
 
 RUN = [*TINY, *SMALL_CIRCLE, "loop.budget=14", "--no-progress"]
 """An RF-QD run with retrainings at evaluations 8 and 14 (``loop.random_init=8``, ``loop.retrain_every=6``)."""
