@@ -67,8 +67,42 @@ def test_video_of_the_fittest_elites(tmp_path, capsys):
     suffix = video_suffix()
     videos = sorted((tmp_path / "videos").glob(f"*{suffix}"))
     assert len(videos) == 2 and sorted(json.loads((tmp_path / "evaluation.json").read_text())["videos"]) == [str(v) for v in videos]
-    assert f"wrote 2 {'mp4' if suffix == '.mp4' else 'GIF'}" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert f"videos: 2 {'mp4' if suffix == '.mp4' else 'GIF'}" in out
+    written = [line.removeprefix("wrote ") for line in out.splitlines() if line.startswith("wrote ")]
+    assert sorted(written) == sorted([str(tmp_path / "evaluation.json"), *map(str, videos)])
     frames = _video_frames(videos[0])
     assert len(frames) == (50 + 300) // 4 + 1  # settle + gait control steps, every 4th
     first, last = frames[0].astype(int), frames[-1].astype(int)
     assert first.std() > 5 and np.abs(first - last).mean() > 5  # a real scene, and it moves over the floor
+
+
+def test_each_backend_keeps_its_own_entry_of_the_same_archive(tmp_path, capsys):
+    """A call with one backend replaces that backend's entry and keeps the others' (of the same archive)."""
+    _finished_run(tmp_path)
+    assert main([str(tmp_path), "--backend", "mujoco"]) == 0
+    path = tmp_path / "evaluation.json"
+    assert f"wrote {path}" in capsys.readouterr().out.splitlines()
+    first = json.loads(path.read_text())
+    other = {"qd_score": 1.0, "coverage": 0.5, "valid": 3}  # the entry an earlier call with MJX left
+    path.write_text(json.dumps({**first, "mjx": other, "mujoco": {"qd_score": -1.0}}))
+    assert main([str(tmp_path), "--backend", "mujoco"]) == 0
+    merged = json.loads(path.read_text())
+    assert merged["mjx"] == other and merged["mujoco"] == first["mujoco"]
+    assert merged["archive_sha256"] == first["archive_sha256"] and merged["elites"] == first["elites"]
+    # another archive (the run went on): the earlier entries no longer describe it and are dropped
+    path.write_text(json.dumps({**merged, "archive_sha256": "0" * 64}))
+    assert main([str(tmp_path), "--backend", "mujoco"]) == 0
+    assert "mjx" not in json.loads(path.read_text())
+
+
+def test_help_explains_the_printed_columns(capsys):
+    import pytest
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["--help"])
+    assert exit_.value.code == 0
+    out = " ".join(capsys.readouterr().out.split())
+    for column in ("archive the run's own archive", "mjx/mujoco the same elites re-executed from the reset pose",
+                   "QD-score sum over filled cells", "coverage filled cells / all cells", "desc shift median / largest distance (m)"):
+        assert column in out

@@ -54,3 +54,29 @@ def test_truncating_the_log_keeps_its_line_ends(tmp_path: Path):
         writer.writerows([["evaluation", "mode"], [1, "random"], [2, "candidate"], [3, "recovery"]])
     truncate_metrics(tmp_path, 2)
     assert (tmp_path / "metrics.csv").read_bytes() == b"evaluation,mode\r\n1,random\r\n2,candidate\r\n"
+
+
+def test_tensorboard_holds_a_retraining_and_the_imagination_at_their_evaluations(tmp_path: Path):
+    """Values written through MetricsLog come back from the event file, at their evaluation."""
+    from rfqd_jax.model.training import TrainReport
+    from rfqd_jax.run_log import SCALARS, MetricsLog, read_scalars
+
+    report = TrainReport(
+        epochs=3, best_epoch=2, num_train=90, num_holdout=10, stopping_set="holdout", initial_loss=4.0, best_loss=1.5,
+        holdout_mse=(4.0, 2.0, 1.5, 1.75), holdout_nll=(9.0, 5.0, 3.25, 3.5), train_nll=(6.0, 4.5, 4.0), seconds=0.25,
+    )
+    base = {key: 1 for key in SCALARS} | {"refills": 2, "imagined_generations": 7, "empty_imagination": 0, "candidates": 5}
+    log = MetricsLog(tmp_path, ["evaluation", *base, "passing_candidates"])
+    log.append({"evaluation": 1, **base, "passing_candidates": None})
+    log.append({"evaluation": 2, **base, "candidates": 4, "passing_candidates": 3}, report)
+    log.close()
+    scalars = read_scalars(tmp_path / "tensorboard")
+    assert scalars["model/holdout_mse"] == [(2, 1.5)] and scalars["model/initial_holdout_mse"] == [(2, 4.0)]
+    assert scalars["model/holdout_nll"] == [(2, 3.25)]  # at the kept epoch
+    assert scalars["model/train_nll"] == [(2, 4.0)]  # the last epoch's
+    assert scalars["model/epochs"] == [(2, 3.0)] and scalars["model/best_epoch"] == [(2, 2.0)]
+    assert scalars["model/train_transitions"] == [(2, 90.0)] and scalars["model/holdout_transitions"] == [(2, 10.0)]
+    assert scalars["imagination/candidates"] == [(1, 5.0), (2, 4.0)]
+    assert scalars["imagination/imagined_generations"] == [(1, 7.0), (2, 7.0)]
+    assert scalars["imagination/passing_candidates"] == [(2, 3.0)]  # none where the policy did not choose
+    assert scalars["qd_score"] == [(1, 1.0), (2, 1.0)]
