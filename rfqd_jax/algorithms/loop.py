@@ -259,7 +259,8 @@ def record(
         recovery_collided=result.collided & ~archivable,
     )
     out = {
-        "status": status, "end_distance": arenas.signed_distance(arena, result.end_pose[:2]),
+        # a diverged behaviour ends nowhere (NaN): neither outside nor a reason to reset
+        "status": status, "end_distance": jnp.where(result.nan, jnp.nan, arenas.signed_distance(arena, result.end_pose[:2])),
         "end_pose": result.end_pose, "start_pose": result.start_pose, "descriptor": result.descriptor,
         "fitness": result.fitness, "valid": result.valid, "collided": result.collided, "fell": result.fell,
         "nan": result.nan, "disagreement": disagreement,

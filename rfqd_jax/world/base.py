@@ -87,6 +87,15 @@ class World(Protocol):
         ...
 
 
+MAX_STATE_VALUE = 1e10
+"""The largest magnitude of a physical state value (MuJoCo's ``mjMAXVAL``: beyond it MuJoCo calls
+the simulation unstable): qpos and qvel of a hexapod on the ground are many orders below it."""
+
+
 def non_finite(*arrays: Array) -> Array:
-    """True where any of the arrays holds a NaN or an infinity (reduced over all axes)."""
-    return jnp.any(jnp.stack([~jnp.all(jnp.isfinite(a)) for a in arrays]))
+    """() True if any of the arrays holds a NaN, an infinity or a magnitude beyond :data:`MAX_STATE_VALUE`.
+
+    Decided from the values alone (reduced over all axes), so every backend flags a diverged
+    simulation the same way, however many came before it.
+    """
+    return jnp.any(jnp.stack([~jnp.all(jnp.isfinite(a) & (jnp.abs(a) <= MAX_STATE_VALUE)) for a in arrays]))

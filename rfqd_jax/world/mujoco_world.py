@@ -23,24 +23,15 @@ from rfqd_jax.world.timing import BehaviourTiming
 _STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 _FULL_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS  # the state rollout() takes and returns per step
 _pose_from_qpos = jax.jit(pose_from_qpos)
-# MuJoCo's own instability alarms: it silently resets (qacc) or zeroes (ctrl) bad values.
-_BAD_WARNINGS = tuple(
-    int(w)
-    for w in (
-        mujoco.mjtWarning.mjWARN_BADQACC,
-        mujoco.mjtWarning.mjWARN_BADQVEL,
-        mujoco.mjtWarning.mjWARN_BADQPOS,
-        mujoco.mjtWarning.mjWARN_BADCTRL,
-    )
-)
 
 
 class MujocoWorld:
     """A :class:`~rfqd_jax.world.base.World` on the MuJoCo C simulator.
 
-    A behaviour whose physics goes non-finite (or trips one of MuJoCo's instability warnings) is
-    flagged ``nan`` and the simulator is rolled back to the state before it, so the
-    reset-free run can go on from a physical state.
+    A behaviour whose physics goes non-finite is flagged ``nan`` (decided from its qpos and qvel
+    at every control step: the scene keeps MuJoCo from resetting an unstable simulation behind
+    its back) and the simulator is rolled back to the state before it, so the reset-free run
+    can go on from a physical state.
 
     Without obstacles or an observer a behaviour's physics steps run in one call to MuJoCo's
     ``rollout`` (C, no Python per step: bit for bit the same as stepping here, ~1.1x faster on
@@ -90,9 +81,6 @@ class MujocoWorld:
         mujoco.mj_setState(self._model, self._data, np.asarray(saved["mujoco_state"], np.float64), _STATE_SPEC)
         mujoco.mj_forward(self._model, self._data)
 
-    def _bad_warnings(self) -> int:
-        return sum(int(self._data.warning[w].number) for w in _BAD_WARNINGS)
-
     def _control_step(self, ctrl: np.ndarray) -> bool:
         """Apply ``ctrl`` for one control period; True if an obstacle contact penetrated."""
         m, d = self._model, self._data
@@ -119,7 +107,8 @@ class MujocoWorld:
         states, _ = rollout.rollout(m, d, start, ctrl, initial_warmstart=d.qacc_warmstart.copy())
         # states[0, k] follows physics step k + 1; the frames are the states after settling and after each control step
         frames = np.concatenate([start[None], states[0]])[timing.settle_steps * timing.substeps :: timing.substeps]
-        return frames[:, self._qpos].astype(np.float32), frames[:, self._qvel].astype(np.float32)
+        with np.errstate(over="ignore"):  # a diverged state's values beyond float32 become inf, flagged as such
+            return frames[:, self._qpos].astype(np.float32), frames[:, self._qvel].astype(np.float32)
 
     def _step_through(
         self, actions: np.ndarray, observer: Callable[[mujoco.MjModel, mujoco.MjData], None] | None
@@ -139,7 +128,8 @@ class MujocoWorld:
             qvel.append(self._data.qvel.copy())
             if observer is not None:
                 observer(self._model, self._data)
-        return np.asarray(qpos, np.float32), np.asarray(qvel, np.float32), hit
+        with np.errstate(over="ignore"):  # as in _roll_out
+            return np.asarray(qpos, np.float32), np.asarray(qvel, np.float32), hit
 
     def execute(
         self, params: Params, observer: Callable[[mujoco.MjModel, mujoco.MjData], None] | None = None
@@ -149,16 +139,12 @@ class MujocoWorld:
         ``observer``, if given, is called after every control step (e.g. to render frames).
         """
         backup = self.get_state()
-        warnings_before = self._bad_warnings()
         with jax.default_device(self._host):
             actions = np.asarray(self._targets(jnp.asarray(np.asarray(params), jnp.float32)), np.float64)
         if observer is None and not self._obstacles.size:
             (qpos_arr, qvel_arr), hit = self._roll_out(actions), False
         else:
             qpos_arr, qvel_arr, hit = self._step_through(actions, observer)
-        unstable = self._bad_warnings() > warnings_before
-        if unstable:
-            qpos_arr[-1] = np.nan
         with jax.default_device(self._host):
             result = summarise_jit(
                 jnp.asarray(qpos_arr), jnp.asarray(qvel_arr), jnp.asarray(actions, jnp.float32),

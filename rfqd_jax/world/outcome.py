@@ -27,14 +27,21 @@ def summarise(
         torso_min_height: torso heights below this count as a fall.
 
     Returns:
-        The behaviour's result; ``nan`` is set when any state is non-finite, ``fell`` when the
-        torso dropped below ``torso_min_height`` or its up-axis pointed downwards.
+        The behaviour's result; ``nan`` is set when any state is non-finite (or beyond
+        :data:`~rfqd_jax.world.base.MAX_STATE_VALUE`), and then every pose, state, descriptor
+        and fitness is NaN; ``fell`` when the torso dropped below ``torso_min_height`` or its
+        up-axis pointed downwards.
     """
+    nan = non_finite(qpos, qvel)
+    # A diverged simulation's values are noise (finite ones too, e.g. an end pose 1e22 m away):
+    # every state-derived output is NaN, so no counter, reset rule, archive or replay buffer
+    # takes one of them for a place the robot reached.
+    qpos = jnp.where(nan, jnp.nan, qpos)
+    qvel = jnp.where(nan, jnp.nan, qvel)
     poses = state.pose_from_qpos(qpos)
     start_pose, end_pose = poses[0], poses[-1]
     local = state.relative_pose(start_pose, poses)
     states = state.model_state(qpos, qvel)
-    nan = non_finite(qpos, qvel)
     up_z = states[:, state.UP][:, 2]
     fell = (jnp.min(qpos[:, 2]) < torso_min_height) | (jnp.min(up_z) < 0.0)
     return BehaviourResult(

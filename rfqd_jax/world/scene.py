@@ -55,6 +55,10 @@ def build_scene(world: WorldConfig, arena: ArenaConfig, columns: np.ndarray | No
     spec.option.timestep = world.sim_dt
     spec.option.iterations = world.solver_iterations
     spec.option.ls_iterations = world.ls_iterations
+    # MuJoCo resets an unstable simulation to the model's initial pose on its own, which would
+    # turn a diverged behaviour into a finite one ending at the origin: off, so the non-finite
+    # state stays in the trajectory, where the outcome summary detects it and the world rolls back.
+    spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
     names: list[str] = []
     if arena.kind == "room":
         half = arena.room_size / 2.0

@@ -285,3 +285,22 @@ def test_a_robot_on_its_back_is_reset_after_falling_in_a_row(algorithm: str):
     assert all(abs(b["x"] - a["x"]) < 0.05 for a, b in zip(stays[1:], stays[2:]))  # on its back it hardly moves
     assert [r["falls_in_a_row"] for r in stays] == [0, 1, 2, 3, 4]
     assert stays[-1]["resets"] == 0 and stays[-1]["falls"] == 4
+
+
+@pytest.mark.parametrize("backend", ["mujoco", pytest.param("mjx", marks=pytest.mark.slow)])
+def test_non_finite_behaviours_in_a_row_leave_the_robot_and_the_safety_counters_as_they_were(backend: str):
+    """Two diverged behaviours (physics steps so coarse that every gait blows up) are both logged
+    invalid and counted as discarded; neither moves the robot, counts as a step outside, resets
+    it nor enters the archive or the replay buffer."""
+    from tests.helpers import TINY
+
+    unstable = ["world.sim_dt=0.1", "world.ctrl_dt=0.1", "world.solver_iterations=1", "world.ls_iterations=1"]
+    runner = Runner(load_config(overrides=TINY + unstable + ["arena.radius=0.4", "loop.algorithm=vanilla_qd", f"world.backend={backend}"]))
+    start = np.asarray(runner.world.pose)
+    rows = [runner.step() for _ in range(2)]
+    assert [r["valid"] for r in rows] == [False, False]
+    assert [r["discarded_nan"] for r in rows] == [1, 2]
+    assert all(np.isnan([r["x"], r["y"], r["end_distance"]]).all() for r in rows)
+    assert [(r["steps_outside"], r["resets"], r["reset"], r["falls"], r["num_filled"]) for r in rows] == [(0, 0, False, 0, 0)] * 2
+    np.testing.assert_array_equal(np.asarray(runner.world.pose), start)
+    assert int(runner.arrays.buffer.count) == 0 and int(runner.arrays.buffer.num_rejected) > 0

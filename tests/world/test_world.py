@@ -134,3 +134,49 @@ def test_room_walls_face_inwards():
         mujoco.mju_quat2Mat(rot, m.geom_quat[gid])
         z_axis = rot.reshape(3, 3)[:, 2]
         np.testing.assert_allclose(z_axis, -m.geom_pos[gid] / np.linalg.norm(m.geom_pos[gid]), atol=1e-9)
+
+
+UNSTABLE = WorldConfig(sim_dt=0.1, ctrl_dt=0.1, solver_iterations=1, ls_iterations=1)
+"""Physics steps so coarse that every gait diverges: the behaviours are non-finite one after another."""
+
+
+def _assert_diverged_and_rolled_back(result, before: np.ndarray, after: np.ndarray) -> None:
+    """A flagged, invalid behaviour whose outputs are all NaN and that left the robot where it stood."""
+    assert np.all(result.nan) and not np.any(result.valid) and not np.any(result.fell)
+    for value in (result.end_pose, result.local_end_pose, result.descriptor, result.trajectory.states):
+        assert np.isnan(np.asarray(value)).all()
+    np.testing.assert_array_equal(after, before)
+
+
+@pytest.mark.parametrize("path", ["rollout", "stepped", "seed_worlds"])
+def test_non_finite_behaviours_in_a_row_are_each_flagged_on_the_c_backend(path: str):
+    """MuJoCo's own alarm counts survive a rollback and its rollout, and its auto-reset makes a
+    diverged state finite at the origin: the flag is decided from each behaviour's states."""
+    from rfqd_jax.world.seed_worlds import MujocoSeedWorlds
+
+    scene = build_scene(UNSTABLE, ArenaConfig())
+    if path == "seed_worlds":
+        worlds = MujocoSeedWorlds([scene, scene], UNSTABLE, ControllerConfig())
+        execute, pose = (lambda p: worlds.execute(np.stack([p, p]))), (lambda: np.asarray(worlds.poses()))
+    else:
+        world = MujocoWorld(scene, UNSTABLE, ControllerConfig())
+        observer = (lambda m, d: None) if path == "stepped" else None
+        execute, pose = (lambda p: world.execute(jnp.asarray(p), observer=observer)), (lambda: np.asarray(world.pose))
+    for params in _random_params(3, seed=1)[1:]:  # two in a row
+        before = pose()
+        result = execute(params)
+        _assert_diverged_and_rolled_back(result, before, pose())
+
+
+@pytest.mark.slow
+def test_non_finite_behaviours_in_a_row_are_each_flagged_on_mjx():
+    """The batched seed worlds (one vmapped MJX behaviour for all seeds, that of MjxWorld too)."""
+    from rfqd_jax.world.seed_worlds import MjxSeedWorlds
+
+    scene = build_scene(UNSTABLE, ArenaConfig())
+    worlds = MjxSeedWorlds([scene, scene], UNSTABLE, ControllerConfig())
+    for params in _random_params(3, seed=1)[1:]:
+        before = np.asarray(worlds.data.qpos)
+        result = worlds.execute(jnp.asarray(np.stack([params, params])))
+        for seed in range(2):
+            _assert_diverged_and_rolled_back(jax.tree_util.tree_map(lambda x: x[seed], result), before[seed], np.asarray(worlds.data.qpos)[seed])
