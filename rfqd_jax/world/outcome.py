@@ -27,12 +27,13 @@ def summarise(
         torso_min_height: torso heights below this count as a fall.
 
     Returns:
-        The behaviour's result; ``nan`` is set when any state is non-finite (or beyond
+        The behaviour's result; ``nan`` is set when any state or joint target is non-finite (or beyond
         :data:`~rfqd_jax.world.base.MAX_STATE_VALUE`), and then every pose, state, descriptor
         and fitness is NaN; ``fell`` when the torso dropped below ``torso_min_height`` or its
         up-axis pointed downwards.
     """
-    nan = non_finite(qpos, qvel)
+    # non-finite joint targets too: MuJoCo zeroes a non-finite control, so the states stay finite
+    nan = non_finite(qpos, qvel, actions)
     # A diverged simulation's values are noise (finite ones too, e.g. an end pose 1e22 m away):
     # every state-derived output is NaN, so no counter, reset rule, archive or replay buffer
     # takes one of them for a place the robot reached.
