@@ -16,6 +16,7 @@ import numpy as np
 import yaml
 from tensorboardX import SummaryWriter
 
+from rfqd_jax.atomic import write_atomic
 from rfqd_jax.config import Config, config_to_dict
 from rfqd_jax.qd.repertoire import Repertoire
 
@@ -55,7 +56,8 @@ def read_seeds(run_dir: Path) -> list[int] | None:
 class MetricsLog:
     """Appends one row per evaluation to ``metrics.csv`` and scalars to TensorBoard.
 
-    A continued run keeps the columns of the file it continues: a column that a later version
+    Every line ends with CRLF (the CSV standard's, and the :mod:`csv` module's default), also in
+    a continued file. A continued run keeps the columns of the file it continues: a column that a later version
     logs and the run's earlier rows lack is left out of it (warned once), so that the rows stay
     aligned with the header; a column the file has and a row lacks stays empty.
     """
@@ -69,7 +71,7 @@ class MetricsLog:
                 print(f"{self._path} predates the columns {', '.join(dropped)}: this run goes on without them", file=sys.stderr)
             fields = header
         self._file = self._path.open("a", newline="")
-        self._writer = csv.DictWriter(self._file, fieldnames=fields, extrasaction="ignore")
+        self._writer = csv.DictWriter(self._file, fieldnames=fields, extrasaction="ignore", lineterminator="\r\n")
         if not header:
             self._writer.writeheader()
         self._tb = SummaryWriter(str(run_dir / "tensorboard"))
@@ -112,13 +114,20 @@ def _header(path: Path) -> list[str]:
 
 
 def truncate_metrics(run_dir: Path, evaluation: int) -> None:
-    """Drop rows logged after ``evaluation`` (they will be logged again by the resumed run)."""
+    """Drop rows logged after ``evaluation`` (they will be logged again by the resumed run).
+
+    The kept rows keep their bytes (line endings included: :class:`MetricsLog` ends every
+    line with the CSV standard's CRLF), so a resumed run's file is the uninterrupted run's byte
+    for byte. A last line cut short by a kill (no line ending) is dropped, as is a header cut
+    short (the file is then emptied and the resumed run writes the header again).
+    """
     path = run_dir / "metrics.csv"
     if not path.exists():
         return
-    lines = path.read_text().splitlines(keepends=True)
-    kept = lines[:1] + [ln for ln in lines[1:] if int(ln.split(",", 1)[0]) <= evaluation]
-    path.write_text("".join(kept))
+    lines = path.read_bytes().splitlines(keepends=True)
+    complete = [ln for ln in lines if ln.endswith(b"\n")]
+    kept = complete[:1] + [ln for ln in complete[1:] if int(ln.split(b",", 1)[0]) <= evaluation]
+    write_atomic(path, b"".join(kept))
 
 
 def save_archive(repertoire: Repertoire, path: Path) -> None:

@@ -45,3 +45,19 @@ def test_a_run_resumed_over_an_older_log_goes_on_in_its_columns(tmp_path: Path, 
         rows, expected = read_metrics(d), read_metrics(ref)
         assert NEW_COLUMN in expected[0] and len(rows) == 10
         assert rows == [{k: v for k, v in row.items() if k != NEW_COLUMN} for row in expected]
+
+
+def test_truncating_the_log_keeps_the_bytes_of_the_rows_kept(tmp_path: Path):
+    """CRLF rows stay CRLF; a row or a header cut short by a kill is dropped."""
+    from rfqd_jax.run_log import truncate_metrics
+
+    log = tmp_path / "metrics.csv"
+    rows = [b"evaluation,mode\r\n"] + [f"{n},random\r\n".encode() for n in range(1, 6)]
+    log.write_bytes(b"".join(rows) + b"6,rand")
+    truncate_metrics(tmp_path, 4)
+    assert log.read_bytes() == b"".join(rows[:5])
+    truncate_metrics(tmp_path, 40)
+    assert log.read_bytes() == b"".join(rows[:5])
+    log.write_bytes(b"evaluation,mo")
+    truncate_metrics(tmp_path, 4)
+    assert log.read_bytes() == b""
