@@ -8,8 +8,12 @@ SHA-256 of every array and one of the JSON side). A batched run (:class:`Batched
 saves the same with a leading seed axis on every array, one counters mapping per seed and
 its seeds. Orbax writes to a temporary directory and renames it when complete, so a run
 killed mid-save leaves only complete checkpoints; then the SHA-256 of every array file is
-written beside them. On restore the file digests are checked before orbax reads a file, then
-both digests are recomputed; a damaged checkpoint is reported and skipped for the previous one.
+written beside them (a checkpoint killed before they were written is verified by its array
+digest on restore, and they are written then). On restore the file digests are checked before
+orbax reads a file, then both digests are recomputed; a damaged checkpoint is reported and
+skipped for the previous one, and once an intact one is restored the damaged ones are moved
+aside (``checkpoints/40.damaged``, kept for inspection) so the resumed run can save its
+checkpoint 40 again.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ import orbax.checkpoint as ocp
 from rfqd_jax.algorithms.counters import Counters
 from rfqd_jax.algorithms.loop import LoopArrays, Runner
 from rfqd_jax.algorithms.replications import BatchedRunner
+from rfqd_jax.atomic import write_atomic
 from rfqd_jax.config import Config, ConfigError, config_from_dict, config_to_dict
 from rfqd_jax.model.replay_buffer import ReplayBuffer, init_buffer
 
@@ -150,10 +155,24 @@ class RunCheckpoints:
         step = runner.evaluation
         self._manager.save(step, args=args, force=True)
         self._manager.wait_until_finished()
+        self._write_file_digests(step)
+
+    def _write_file_digests(self, step: int) -> None:
+        """The SHA-256 of every array file of committed checkpoint ``step``, beside them."""
         step_dir = self._root / str(step)
-        partial = step_dir / f"{_FILE_DIGESTS}.tmp"
-        partial.write_text(json.dumps(_file_digests(step_dir)))
-        partial.replace(step_dir / _FILE_DIGESTS)
+        write_atomic(step_dir / _FILE_DIGESTS, json.dumps(_file_digests(step_dir)))
+
+    def _set_aside(self, step: int) -> Path:
+        """Move damaged checkpoint ``step`` to ``checkpoints/<step>.damaged`` (``.damaged.1``, ...
+        if taken), out of the manager's steps: a resumed run saves that step again."""
+        target = self._root / f"{step}.damaged"
+        n = 0
+        while target.exists():
+            n += 1
+            target = self._root / f"{step}.damaged.{n}"
+        (self._root / str(step)).rename(target)
+        self._manager.reload()
+        return target
 
     def restore(self, runner: AnyRunner, allow_config_change: bool = False) -> Restored:
         """Load the newest intact checkpoint into ``runner``.
@@ -183,6 +202,8 @@ class RunCheckpoints:
             arrays = jax.tree_util.tree_map(jax.numpy.asarray, arrays.replace(buffer=buffer)).replace(
                 key=jax.random.wrap_key_data(jax.numpy.asarray(arrays.key))
             )
+            for damaged in skipped:
+                print(f"damaged checkpoint {damaged} moved to {self._set_aside(damaged)} (kept for inspection)")
             runner.world.set_state(tree["world"])
             runner.arrays = runner.place(arrays)
             if isinstance(runner, BatchedRunner):
@@ -233,6 +254,8 @@ class RunCheckpoints:
         if _digest(tree) != meta.get("digest"):
             raise _Damaged("digest mismatch")
         _check_shapes(step, tree, template, python, runner, changed)
+        if not listed.exists():  # killed between orbax's commit and the digests: intact, now listed
+            self._write_file_digests(step)
         return python, tree
 
 

@@ -32,3 +32,15 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
         if _uses_a_module_fixture(item):
             item.add_marker(pytest.mark.xdist_group(item.module.__name__))
     items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+
+
+@pytest.fixture(scope="session")
+def reliability_run(tmp_path_factory: pytest.TempPathFactory):
+    """The uninterrupted :data:`~tests.helpers.RELIABILITY_RUN` (run once per test process, in
+    process): the reference the killed, damaged and starved runs must end identical to. Read only."""
+    from rfqd_jax.train import main
+    from tests.helpers import RELIABILITY_RUN
+
+    run_dir = tmp_path_factory.mktemp("reliability") / "reference"
+    assert main(["--run-dir", str(run_dir), "--no-progress", *RELIABILITY_RUN]) == 0
+    return run_dir

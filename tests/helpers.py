@@ -121,3 +121,8 @@ def upend_mjx(worlds: MjxSeedWorlds, seed: int) -> None:
     """:func:`upend` for one seed of an MJX batch (the next step's forward pass places the bodies)."""
     qpos = worlds.data.qpos.at[seed, 2:7].set(np.asarray(_ON_ITS_BACK, np.float32))
     worlds.data = worlds.data.replace(qpos=qpos)
+
+
+RELIABILITY_RUN = TINY + ["arena.radius=0.4", "loop.budget=40", "loop.checkpoint_every=5"]
+"""The run the reliability tests kill, damage and starve: :data:`TINY` in a 0.4 m circle, 40
+evaluations, a checkpoint every 5 (the last three kept: 30, 35, 40)."""

@@ -288,3 +288,41 @@ def test_a_checkpoint_of_another_versions_state_is_refused_by_name(tmp_path: Pat
     monkeypatch.undo()
     with pytest.raises(CheckpointError, match="checkpoint 1 is intact but holds another version's run state"):
         store.restore(_runner("arena.radius=0.4"))
+
+
+def _same_run_files(run_dir: Path, reference: Path) -> None:
+    """``metrics.csv`` byte for byte and every array of ``archive.npz`` as the reference run's."""
+    assert (run_dir / "metrics.csv").read_bytes() == (reference / "metrics.csv").read_bytes()
+    a, b = np.load(run_dir / "archive.npz"), np.load(reference / "archive.npz")
+    assert a.files == b.files
+    for key in a.files:
+        np.testing.assert_array_equal(a[key], b[key])
+
+
+def test_a_damaged_regular_checkpoint_is_set_aside_and_saved_again(reliability_run: Path, tmp_path: Path, capsys):
+    """Checkpoint 40 of a finished run damaged (16 bytes of an array file; then, once saved
+    again, its metadata cut short): each resume goes on from 35, saves 40 anew and ends as
+    the uninterrupted run; the damaged ones are kept as 40.damaged and 40.damaged.1."""
+    import shutil
+
+    from rfqd_jax.train import main
+
+    run_dir = tmp_path / "run"
+    shutil.copytree(reliability_run, run_dir)
+    last = run_dir / "checkpoints" / "40"
+    for damage, aside in (("state", "40.damaged"), ("meta", "40.damaged.1")):
+        if damage == "state":
+            victim = max((p for p in (last / "state").rglob("*") if p.is_file()), key=lambda p: p.stat().st_size)
+            data = bytearray(victim.read_bytes())
+            data[len(data) // 2 : len(data) // 2 + 16] = bytes(16)
+            victim.write_bytes(bytes(data))
+        else:
+            meta = last / "meta" / "metadata"
+            meta.write_bytes(meta.read_bytes()[:40])
+        assert main(["--resume", str(run_dir)]) == 0
+        out = capsys.readouterr().out
+        assert "checkpoint 40 is damaged" in out and f"moved to {run_dir.absolute() / 'checkpoints' / aside}" in out
+        assert "resuming" in out and "at evaluation 35" in out
+        assert (run_dir / "checkpoints" / aside / "state").is_dir()
+        assert RunCheckpoints(run_dir, keep=3).steps() == [30, 35, 40]
+        _same_run_files(run_dir, reliability_run)
