@@ -24,8 +24,8 @@ SCALARS = ("qd_score", "coverage", "num_filled", "steps_outside", "resets", "rec
 
 
 def write_config(config: Config, run_dir: Path) -> None:
-    """``config.yaml``: every setting of the run, defaults included."""
-    (run_dir / "config.yaml").write_text(yaml.safe_dump(config_to_dict(config), sort_keys=False))
+    """``config.yaml``: every setting of the run, defaults included (written atomically)."""
+    write_atomic(run_dir / "config.yaml", yaml.safe_dump(config_to_dict(config), sort_keys=False))
 
 
 def seed_dir(run_dir: Path, seed: int) -> Path:
@@ -35,7 +35,7 @@ def seed_dir(run_dir: Path, seed: int) -> Path:
 
 def write_seeds(run_dir: Path, seeds: list[int]) -> None:
     """``seeds.yaml``: marks ``run_dir`` as batched replications of ``seeds``."""
-    (Path(run_dir) / "seeds.yaml").write_text(yaml.safe_dump({"seeds": list(seeds)}))
+    write_atomic(Path(run_dir) / "seeds.yaml", yaml.safe_dump({"seeds": list(seeds)}))
 
 
 def read_seeds(run_dir: Path) -> list[int] | None:

@@ -116,10 +116,28 @@ def resolve_config(args: argparse.Namespace) -> Config:
     overrides = list(args.overrides)
     if args.resume is not None:
         overrides.append(f"loop.run_dir={args.resume}")
-        return load_config(args.config or Path(args.resume) / "config.yaml", overrides)
+        return load_config(args.config or saved_config_path(Path(args.resume)), overrides)
     if args.run_dir is not None:
         overrides.append(f"loop.run_dir={args.run_dir}")
     return load_config(args.config or default_config_path(), overrides)
+
+
+def saved_config_path(run_dir: Path) -> Path:
+    """The ``config.yaml`` of the run in ``run_dir`` (what ``--resume`` continues).
+
+    Raises:
+        ConfigError: ``run_dir`` is not a directory, or holds no ``config.yaml`` (a run writes
+            it before anything else, so the run never began: the message says how to start it).
+    """
+    if not run_dir.is_dir():
+        raise ConfigError(f"--resume {run_dir}: no such run directory")
+    path = run_dir / "config.yaml"
+    if not path.exists():
+        raise ConfigError(
+            f"--resume {run_dir}: it holds no config.yaml (not a run, or one stopped before it began); "
+            f"start it with --run-dir {run_dir} and its settings"
+        )
+    return path
 
 
 class _StopRequest:
@@ -153,8 +171,7 @@ def run(config: Config, progress: bool = True, resume: bool = False, allow_confi
     run_dir.mkdir(parents=True, exist_ok=True)
     runner = Runner(config)
     checkpoints = RunCheckpoints(run_dir, config.loop.keep_checkpoints)
-    rows = _begin(runner, checkpoints, run_dir, [run_dir], resume, allow_config_change)
-    write_config(config, run_dir)
+    rows = _begin(runner, checkpoints, run_dir, [run_dir], resume, allow_config_change, lambda: write_config(config, run_dir))
     with _StopRequest() as stop:  # a signal during the results' writing waits for it too
         _execute(runner, checkpoints, run_dir, [run_dir], rows, progress, lambda: [runner.step()], stop)
         _write_results(config, run_dir, runner.arrays.real, runner.arena, rows[0])
@@ -162,15 +179,27 @@ def run(config: Config, progress: bool = True, resume: bool = False, allow_confi
 
 
 def _begin(
-    runner: AnyRunner, checkpoints: RunCheckpoints, run_dir: Path, dirs: list[Path], resume: bool, allow_config_change: bool
+    runner: AnyRunner,
+    checkpoints: RunCheckpoints,
+    run_dir: Path,
+    dirs: list[Path],
+    resume: bool,
+    allow_config_change: bool,
+    write_settings: Callable[[], None],
 ) -> list[list[dict[str, Any]]]:
     """Restore ``runner`` from the newest intact checkpoint in ``run_dir`` (``resume``) or checkpoint evaluation 0.
+
+    ``write_settings`` writes the run's settings files (``config.yaml``, ...): before checkpoint
+    0, so that a run killed at any moment can be resumed (a run resumed before its first
+    checkpoint was committed starts from evaluation 0 with its saved config), and after a
+    restore (a resume may change bookkeeping keys).
 
     Returns the metric rows each of ``dirs`` (``[run_dir]``, or one per seed) holds up to the
     restored evaluation.
 
     Raises:
-        CheckpointError: a new run into a directory that holds one, or no intact checkpoint to resume.
+        CheckpointError: a new run into a directory that holds one, or checkpoints none of
+            which is intact.
     """
     from rfqd_jax.checkpoint import CheckpointError
     from rfqd_jax.run_log import read_metrics, truncate_metrics
@@ -178,9 +207,23 @@ def _begin(
     if not resume:
         if checkpoints.steps() or any((d / "metrics.csv").exists() for d in [run_dir, *dirs]):
             raise CheckpointError(f"{run_dir} already holds a run: continue it with --resume {run_dir} or pick another --run-dir")
-        checkpoints.save(runner)  # evaluation 0: a run killed before its first checkpoint can still be resumed
+    elif not checkpoints.steps():
+        print(f"{run_dir} holds no checkpoint yet (it was stopped while starting): starting it with its config.yaml")
+        for d in dirs:
+            truncate_metrics(d, 0)
+    if not resume or not checkpoints.steps():
+        write_settings()
+        checkpoints.save(runner)  # evaluation 0: a run killed before its first periodic checkpoint can still be resumed
         return [[] for _ in dirs]
-    restored = checkpoints.restore(runner, allow_config_change)
+    try:
+        restored = checkpoints.restore(runner, allow_config_change)
+    except CheckpointError as err:
+        if "no intact checkpoint" not in str(err):
+            raise
+        raise CheckpointError(
+            f"{err}; to start the run over from its config.yaml, move {run_dir / 'checkpoints'} aside and --resume {run_dir} again"
+        ) from None
+    write_settings()
     rows = []
     for d in dirs:
         truncate_metrics(d, restored.evaluation)
@@ -297,12 +340,15 @@ def run_batched(
     dirs = [seed_dir(run_dir, s) for s in seeds]
     runner = BatchedRunner(config, seeds)
     checkpoints = RunCheckpoints(run_dir, config.loop.keep_checkpoints)
-    rows = _begin(runner, checkpoints, run_dir, dirs, resume, allow_config_change)
-    write_config(config, run_dir)
-    write_seeds(run_dir, seeds)
-    for s, d in zip(seeds, dirs):
-        d.mkdir(exist_ok=True)
-        write_config(seed_config(config, run_dir, s), d)
+
+    def write_settings() -> None:  # seeds.yaml first: a run dir with a config.yaml and none would resume as one seed
+        write_seeds(run_dir, seeds)
+        write_config(config, run_dir)
+        for s, d in zip(seeds, dirs):
+            d.mkdir(exist_ok=True)
+            write_config(seed_config(config, run_dir, s), d)
+
+    rows = _begin(runner, checkpoints, run_dir, dirs, resume, allow_config_change, write_settings)
     with _StopRequest() as stop:  # as in run()
         _execute(runner, checkpoints, run_dir, dirs, rows, progress, runner.step, stop)
         for i, (s, d) in enumerate(zip(seeds, dirs)):

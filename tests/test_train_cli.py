@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -240,3 +241,41 @@ def test_seeds_contradicting_the_run_to_resume_are_refused(tmp_path):
     proc = _train("--resume", str(batched), "--seeds", "0-2", timeout=120)
     assert proc.returncode == 2 and "holds seeds [0, 1]; resume it without --seeds" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def _kill_at(moment: str, *args: str) -> None:
+    """``train ARGS`` killed by SIGKILL at ``moment`` (:mod:`tests.kill_points`)."""
+    proc = subprocess.run([sys.executable, "-m", "tests.kill_points", moment, *args], capture_output=True, text=True,
+                          timeout=600, env=ENV, cwd=Path(__file__).resolve().parents[1])
+    assert proc.returncode == -signal.SIGKILL, (moment, proc.returncode, proc.stderr[-2000:])
+
+
+@pytest.mark.slow
+def test_a_run_killed_at_any_moment_resumes_to_the_uninterrupted_runs_bytes(reliability_run, tmp_path):
+    """SIGKILLs at moments drawn from a fixed seed: before checkpoint 0 (only the settings written),
+    between checkpoint 0's commit and its digests, the same at a periodic checkpoint, after a
+    row past the newest checkpoint, and once from outside mid-evaluation; resumed after each,
+    the run ends with the uninterrupted run's metrics.csv and archive.npz, byte for byte."""
+    import random
+
+    from tests.helpers import RELIABILITY_RUN
+
+    rng = random.Random(49)
+    periodic = 5 * rng.randint(1, 3)
+    row = rng.choice([e for e in range(periodic + 1, periodic + 10) if e % 5])
+    outside = rng.randint(row + 3, 34)
+    run_dir = tmp_path / "killed"
+    _kill_at("before-checkpoint:0", "--run-dir", str(run_dir), *RELIABILITY_RUN)
+    assert (run_dir / "config.yaml").exists() and _checkpoint_steps(run_dir) == []
+    _kill_at("before-digests:0", "--resume", str(run_dir))
+    assert _checkpoint_steps(run_dir) == [0] and not (run_dir / "checkpoints" / "0" / "state_files.sha256.json").exists()
+    _kill_at(f"before-digests:{periodic}", "--resume", str(run_dir))
+    assert max(_checkpoint_steps(run_dir)) == periodic
+    _kill_at(f"after-row:{row}", "--resume", str(run_dir))
+    assert _logged_rows(run_dir) == row
+    _kill_when(["--resume", str(run_dir)], lambda: _logged_rows(run_dir) >= outside)
+    resumed = _train("--resume", str(run_dir))
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert (run_dir / "metrics.csv").read_bytes() == (reliability_run / "metrics.csv").read_bytes()
+    _same_archives(run_dir, reliability_run)
+    assert (run_dir / "archive.npz").read_bytes() == (reliability_run / "archive.npz").read_bytes()
