@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rfqd_jax.config import ArenaConfig
+from rfqd_jax.config import ArenaConfig, ConfigError
 from rfqd_jax.types import Array
 
 DEFAULT_COLUMN_CAPACITY = 16
@@ -166,7 +166,7 @@ def _place_columns(config: ArenaConfig, half_extent: float, seed: int) -> np.nda
         if len(placed) == n:
             return np.stack(placed)
         best = max(best, len(placed))
-    raise ValueError(
+    raise ConfigError(
         f"arena: cannot place {n} columns of radius {r} with clearance {gap} in a {config.kind} of "
         f"half-extent {half_extent} (at most {best} fitted after {_PLACEMENT_RESTARTS} seeded restarts); "
         "lower arena.num_columns, arena.column_radius or arena.column_clearance"
@@ -216,20 +216,21 @@ def build_arena(
         grid_points: grid points per axis for the numerical ``max_distance``.
 
     Raises:
-        ValueError: inconsistent columns, a column covering the start, a layout that does
-            not fit, or ``config.beta`` not below ``max_distance``.
+        ConfigError: inconsistent columns, a column covering the start, a layout that does
+            not fit, or ``config.beta`` not below ``max_distance`` (settings only the built
+            arena can check: the CLI reports them as it does any config error).
     """
     half_extent = config.radius if config.kind == "circle" else config.room_size / 2
     if config.columns:
         if config.num_columns not in (0, len(config.columns)):
-            raise ValueError(
+            raise ConfigError(
                 f"arena.num_columns: {config.num_columns} disagrees with the {len(config.columns)} "
                 "explicit arena.columns; set it to 0 or to their count"
             )
         centres = np.asarray(config.columns, dtype=np.float64).reshape(-1, 2)
         covering = np.linalg.norm(centres, axis=-1) <= config.column_radius
         if covering.any():
-            raise ValueError(f"arena.columns: column {int(np.argmax(covering))} covers the start pose (origin)")
+            raise ConfigError(f"arena.columns: column {int(np.argmax(covering))} covers the start pose (origin)")
     elif config.num_columns > 0:
         centres = _place_columns(config, half_extent, seed)
     else:
@@ -249,7 +250,7 @@ def build_arena(
     if count:
         arena = arena.replace(max_distance=jnp.float32(_grid_max_distance(arena, grid_points)))
     if not config.beta < float(arena.max_distance):
-        raise ValueError(
+        raise ConfigError(
             f"arena.beta: {config.beta} must be below the largest distance to the unsafe set "
             f"({float(arena.max_distance):.4f} m) or epsilon is undefined"
         )

@@ -75,13 +75,26 @@ class ArenaConfig:
     reset_margin: float = _rng(0.0, 100.0, 0.5)
     wall_height: float = _rng(0.01, 10.0, 0.3)
 
+    def _validate(self, prefix: str) -> None:
+        """A room's explicit columns must stand inside its walls."""
+        if self.kind != "room":
+            return
+        half = self.room_size / 2.0
+        section = f"{prefix}." if prefix else ""
+        for i, (x, y) in enumerate(self.columns):
+            if abs(x) > half or abs(y) > half:
+                raise ConfigError(
+                    f"{section}columns[{i}]: ({x}, {y}) is outside the room; allowed: x and y in "
+                    f"[{-half}, {half}] ({section}room_size / 2)"
+                )
+
 
 @dataclass(frozen=True)
 class RepertoireConfig:
     """Archive shape: a grid over the descriptor bounds or a CVT of seeded centroids."""
 
     kind: Literal["grid", "cvt"] = "grid"
-    resolution: tuple[int, int] = (50, 50)
+    resolution: tuple[int, int] = _rng(1, 100_000, (50, 50))  # the range bounds each cell count
     num_centroids: int = _rng(1, 1_000_000, 2500)
     cvt_samples: int = _rng(1, 10_000_000, 50_000)
     novelty_k: int = _rng(1, 1000, 10)
@@ -100,7 +113,7 @@ class ModelConfig:
     """Probabilistic ensemble dynamics model and its training (DESIGN.md section 3)."""
 
     ensemble_size: int = _rng(2, 64, 4)
-    hidden_sizes: tuple[int, ...] = (500, 500)
+    hidden_sizes: tuple[int, ...] = _rng(1, 65536, (500, 500))  # the range bounds each layer's width
     model_step: int = _rng(1, 100, 5)
     learning_rate: float = _rng(1e-7, 1.0, 1e-3)
     weight_decay: float = _rng(0.0, 1.0, 1e-5)
@@ -111,6 +124,11 @@ class ModelConfig:
     max_epochs: int = _rng(1, 100_000, 50)
     steps_per_epoch: int = _rng(1, 100_000, 20)
     replay_capacity: int = _rng(1, 100_000_000, 1_000_000)
+
+    def _validate(self, prefix: str) -> None:
+        """At least one hidden layer (the ranges of the widths are checked with the others)."""
+        if not self.hidden_sizes:
+            raise ConfigError(f"{prefix + '.' if prefix else ''}hidden_sizes: empty; allowed: a list of one or more layer widths, e.g. [500, 500]")
 
 
 @dataclass(frozen=True)
@@ -277,8 +295,10 @@ def _build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
             raise ConfigError(f"{key}: unknown key; allowed keys here: {', '.join(fields)}")
         converted = _coerce(value, hints[name], key)
         lo, hi = fields[name].metadata.get("range", (None, None))
-        if lo is not None and converted < lo or hi is not None and converted > hi:
-            raise ConfigError(f"{key}: {converted!r} is out of range; allowed: [{lo}, {hi}]")
+        # a tuple's range applies to each of its values
+        for where, v in [(f"{key}[{i}]", v) for i, v in enumerate(converted)] if isinstance(converted, tuple) else [(key, converted)]:
+            if lo is not None and v < lo or hi is not None and v > hi:
+                raise ConfigError(f"{where}: {v!r} is out of range; allowed: [{lo}, {hi}]")
         kwargs[name] = converted
     config = cls(**kwargs)
     validate = getattr(config, "_validate", None)
@@ -324,15 +344,27 @@ def _merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
 
 
 def read_yaml(path: str | Path) -> dict[str, Any]:
-    """Read a YAML mapping; an unreadable or malformed file raises :class:`ConfigError`."""
+    """Read a YAML mapping; an unreadable or malformed file raises :class:`ConfigError`.
+
+    A YAML error is named in one line: ``FILE:LINE:COLUMN`` of the problem and the parser's
+    short description of it.
+    """
     try:
-        text = Path(path).read_text()
+        raw = Path(path).read_bytes()
     except OSError as err:
         raise ConfigError(f"config file {path}: cannot be read ({err.strerror})") from None
     try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ConfigError(f"config file {path}: not UTF-8 text (byte {err.start} is {raw[err.start]:#04x}); a config is YAML text") from None
+    try:
         data = yaml.safe_load(text)
+    except yaml.MarkedYAMLError as err:
+        mark = err.problem_mark or err.context_mark
+        where = f"{path}:{mark.line + 1}:{mark.column + 1}" if mark is not None else str(path)
+        raise ConfigError(f"config file {where}: not valid YAML ({err.problem or err.context})") from None
     except yaml.YAMLError as err:
-        raise ConfigError(f"config file {path}: not valid YAML ({err})") from None
+        raise ConfigError(f"config file {path}: not valid YAML ({type(err).__name__})") from None
     if data is None:
         return {}
     if not isinstance(data, dict):

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
+import yaml
 
 from rfqd_jax.config import Config, ConfigError, load_config
 
@@ -130,14 +131,38 @@ def saved_config_path(run_dir: Path) -> Path:
             it before anything else, so the run never began: the message says how to start it).
     """
     if not run_dir.is_dir():
-        raise ConfigError(f"--resume {run_dir}: no such run directory")
+        raise ConfigError(f"--resume {run_dir}: " + ("not a directory" if run_dir.exists() else "no such run directory"))
     path = run_dir / "config.yaml"
     if not path.exists():
         raise ConfigError(
             f"--resume {run_dir}: it holds no config.yaml (not a run, or one stopped before it began); "
             f"start it with --run-dir {run_dir} and its settings"
         )
+    redo = "restore it, or resume with --config FILE holding the run's settings"
+    try:
+        text = path.read_bytes()
+    except OSError as err:
+        raise ConfigError(f"{path}: cannot be read ({err.strerror})") from None
+    if not text.strip():
+        raise ConfigError(f"{path} is empty: the run's settings are lost; {redo}")
+    try:
+        data = yaml.safe_load(text.decode("utf-8"))
+    except UnicodeDecodeError:
+        reason: str | None = "not UTF-8 text"
+    except yaml.YAMLError:
+        reason = "not valid YAML"
+    else:
+        reason = None if isinstance(data, dict) else "not a mapping of sections"
+    if reason is not None:
+        raise ConfigError(f"{path} is damaged ({reason}); {redo}")
     return path
+
+
+def check_run_dir(config: Config) -> None:
+    """Raise :class:`ConfigError` if ``config.loop.run_dir`` exists and is not a directory."""
+    run_dir = Path(config.loop.run_dir)
+    if run_dir.exists() and not run_dir.is_dir():
+        raise ConfigError(f"loop.run_dir: {run_dir} is a file, not a directory; pick another --run-dir")
 
 
 class _StopRequest:
@@ -370,6 +395,7 @@ def main(argv: list[str] | None = None) -> int:
         from rfqd_jax.world.timing import BehaviourTiming
 
         BehaviourTiming.from_config(config.world)
+        check_run_dir(config)
     except ConfigError as err:
         print(f"config error: {err}", file=sys.stderr)
         return EXIT_CONFIG_ERROR

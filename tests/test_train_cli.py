@@ -279,3 +279,75 @@ def test_a_run_killed_at_any_moment_resumes_to_the_uninterrupted_runs_bytes(reli
     assert (run_dir / "metrics.csv").read_bytes() == (reliability_run / "metrics.csv").read_bytes()
     _same_archives(run_dir, reliability_run)
     assert (run_dir / "archive.npz").read_bytes() == (reliability_run / "archive.npz").read_bytes()
+
+
+def _bad_config_file(tmp_path) -> list[str]:
+    path = tmp_path / "binary.yaml"
+    path.write_bytes(b"\x89PNG\r\n\x1a\n\x00\xff")
+    return ["--config", str(path)]
+
+
+def _invalid_yaml(tmp_path) -> list[str]:
+    path = tmp_path / "bad.yaml"
+    path.write_text("loop:\n  budget: 10\n  log_every: [1, 2\n")
+    return ["--config", str(path)]
+
+
+def _a_file_as_run_dir(tmp_path) -> list[str]:
+    (tmp_path / "taken").write_text("not a directory\n")
+    return ["--run-dir", str(tmp_path / "taken")]
+
+
+def _run_dir_with(text: bytes | None):
+    def make(tmp_path) -> list[str]:
+        run_dir = tmp_path / "run"
+        (run_dir / "checkpoints" / "0").mkdir(parents=True)
+        if text is not None:
+            (run_dir / "config.yaml").write_bytes(text)
+        return ["--resume", str(run_dir)]
+    return make
+
+
+@pytest.mark.parametrize(
+    "make_args,needles",
+    [
+        (_bad_config_file, ["binary.yaml: not UTF-8 text (byte 0 is 0x89)"]),
+        (_invalid_yaml, ["bad.yaml:4:1: not valid YAML (expected ',' or ']', but got '<stream end>')"]),
+        (lambda p: ["model.hidden_sizes=[-4,16]"], ["model.hidden_sizes[0]: -4 is out of range; allowed: [1, 65536]"]),
+        (lambda p: ["model.hidden_sizes=[]"], ["model.hidden_sizes: empty; allowed: a list of one or more"]),
+        (lambda p: ["repertoire.resolution=[0,0]"], ["repertoire.resolution[0]: 0 is out of range; allowed: [1, 100000]"]),
+        (_a_file_as_run_dir, ["loop.run_dir:", "taken is a file, not a directory"]),
+        (lambda p: ["arena.kind=room", "arena.columns=[[100,100]]"],
+         ["arena.columns[0]: (100.0, 100.0) is outside the room; allowed: x and y in [-2.0, 2.0]"]),
+        (lambda p: ["arena.beta=5"], ["arena.beta: 5.0 must be below the largest distance"]),
+        (_run_dir_with(b""), ["config.yaml is empty: the run's settings are lost"]),
+        (_run_dir_with(b"\n  \n"), ["config.yaml is empty"]),
+        (_run_dir_with(b"seed: 0\nloop: {budget: 4\n"), ["config.yaml is damaged (not valid YAML)"]),
+        (_run_dir_with(b"\xff\xfe\x00"), ["config.yaml is damaged (not UTF-8 text)"]),
+        (_run_dir_with(b"- 1\n"), ["config.yaml is damaged (not a mapping of sections)"]),
+        (_run_dir_with(None), ["holds no config.yaml", "start it with --run-dir"]),
+        (lambda p: ["--resume", str(p / "nowhere")], ["nowhere: no such run directory"]),
+    ],
+    ids=["binary-config", "invalid-yaml", "negative-layer", "no-layers", "zero-resolution", "run-dir-is-a-file",
+         "column-outside-room", "beta-too-large", "empty-run-config", "blank-run-config", "damaged-run-config",
+         "binary-run-config", "list-run-config", "no-run-config", "no-run-dir"],
+)
+def test_bad_input_is_one_line_and_exit_2(make_args, needles, tmp_path, capsys):
+    """Every bad input found by trying to break the CLI: one line on stderr naming the problem,
+    exit status 2, no traceback, nothing run (in process: fast)."""
+    from rfqd_jax.train import main
+
+    args = make_args(tmp_path)
+    if "--run-dir" not in args and "--resume" not in args:
+        args = ["--run-dir", str(tmp_path / "run"), *args]
+    try:
+        code = main(args)
+    except SystemExit as stop:
+        code = stop.code
+    out, err = capsys.readouterr()
+    assert code == 2, (out, err)
+    assert len(err.strip().splitlines()) == 1, err
+    for needle in needles:
+        assert needle in err
+    assert "Traceback" not in out + err
+    assert not (tmp_path / "run" / "metrics.csv").exists()
