@@ -18,8 +18,13 @@ checkpoint 40 again.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
+import logging
+import os
+import re
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,13 +36,21 @@ import orbax.checkpoint as ocp
 from rfqd_jax.algorithms.counters import Counters
 from rfqd_jax.algorithms.loop import LoopArrays, Runner
 from rfqd_jax.algorithms.replications import BatchedRunner
-from rfqd_jax.atomic import write_atomic
+from rfqd_jax.atomic import os_error_in, write_atomic
 from rfqd_jax.config import Config, ConfigError, config_from_dict, config_to_dict
 from rfqd_jax.model.replay_buffer import ReplayBuffer, init_buffer
 
 
 class CheckpointError(RuntimeError):
     """No usable checkpoint, or one that does not belong to this config."""
+
+
+class CheckpointWriteError(OSError):
+    """A checkpoint could not be written (disk full, no permission, ...): those before it are intact.
+
+    ``errno``, ``strerror`` and ``filename`` are those of the failed write (``filename`` the
+    checkpoint's directory where the file system error names no file).
+    """
 
 
 _RING_FIELDS = ("inputs", "targets", "valid", "insertion_index")
@@ -119,6 +132,34 @@ def _file_digests(step_dir: Path) -> dict[str, str]:
     return {str(p.relative_to(step_dir)): hashlib.sha256(p.read_bytes()).hexdigest() for p in files}
 
 
+@contextlib.contextmanager
+def _orbax_errors_unlogged() -> Iterator[None]:
+    """Orbax's writer threads log a failed write with its traceback (``absl`` ERROR) before the
+    save raises it: the save's caller reports the error (a full disk in one line), so not twice."""
+    logger = logging.getLogger("absl")
+    level = logger.level
+    logger.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
+
+
+_TENSORSTORE_OS_ERROR = re.compile(r"\[os_error_code='(\d+)'\]")
+_TENSORSTORE_FILE = re.compile(r'Failed (?:writing|to open): "([^"]+)"')
+
+
+def _tensorstore_os_error(err: BaseException) -> OSError | None:
+    """The file system error that tensorstore (orbax's array writer) reports in its message, e.g.
+    ``Failed writing: "PATH": ... No space left on device [os_error_code='28']``, as an :class:`OSError`."""
+    code = _TENSORSTORE_OS_ERROR.search(str(err))
+    if code is None:
+        return None
+    number = int(code.group(1))
+    path = _TENSORSTORE_FILE.search(str(err))
+    return OSError(number, os.strerror(number), path.group(1) if path else None)
+
+
 def has_checkpoint(run_dir: Path) -> bool:
     """Whether ``run_dir`` holds a checkpoint that :meth:`RunCheckpoints.steps` lists (a run to resume).
 
@@ -126,7 +167,13 @@ def has_checkpoint(run_dir: Path) -> bool:
     looks for such a directory without opening a manager (which would create ``checkpoints/``).
     """
     root = Path(run_dir) / "checkpoints"
-    return root.is_dir() and any(p.is_dir() and p.name.isdigit() for p in root.iterdir())
+    return bool(committed_steps(run_dir))
+
+
+def committed_steps(run_dir: Path) -> list[int]:
+    """The evaluations of the committed checkpoints in ``run_dir``, oldest first (no manager opened)."""
+    root = Path(run_dir) / "checkpoints"
+    return sorted(int(p.name) for p in root.iterdir() if p.is_dir() and p.name.isdigit()) if root.is_dir() else []
 
 
 class _Damaged(Exception):
@@ -146,7 +193,23 @@ class RunCheckpoints:
         return sorted(self._manager.all_steps())
 
     def save(self, runner: AnyRunner) -> None:
-        """Checkpoint ``runner`` at its current evaluation (blocking until written)."""
+        """Checkpoint ``runner`` at its current evaluation (blocking until written).
+
+        Raises:
+            CheckpointWriteError: a file system error (disk full, permission denied, ...);
+                the checkpoints committed before are untouched.
+        """
+        try:
+            with _orbax_errors_unlogged():
+                self._save(runner)
+        except Exception as err:
+            failed = os_error_in(err) or _tensorstore_os_error(err)
+            if failed is None:
+                raise
+            where = failed.filename or str(self._root / str(runner.evaluation))
+            raise CheckpointWriteError(failed.errno, failed.strerror or str(failed), where) from err
+
+    def _save(self, runner: AnyRunner) -> None:
         rows = filled_rows(runner.arrays.buffer)
         tree = _to_saveable(runner.arrays, runner.world.get_state(), rows)
         python = {**_python_state(runner), "buffer_rows": rows}

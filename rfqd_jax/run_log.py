@@ -77,9 +77,16 @@ class MetricsLog:
         self._tb = SummaryWriter(str(run_dir / "tensorboard"))
 
     def append(self, row: dict[str, Any]) -> None:
-        """Write one row (flushed, so a killed run loses nothing already logged)."""
-        self._writer.writerow(row)
-        self._file.flush()
+        """Write one row (flushed, so a killed run loses nothing already logged).
+
+        Raises:
+            OSError: the write failed (disk full, ...), named with this log's path.
+        """
+        try:
+            self._writer.writerow(row)
+            self._file.flush()
+        except OSError as err:
+            raise OSError(err.errno, err.strerror, str(self._path)) from err
         for key in SCALARS:
             self._tb.add_scalar(key, row[key], row["evaluation"])
 

@@ -42,6 +42,8 @@ if TYPE_CHECKING:
     from rfqd_jax.qd.repertoire import Repertoire
 
 EXIT_CONFIG_ERROR = 2
+EXIT_WRITE_ERROR = 74
+"""A run's file could not be written (disk full, permission denied): ``sysexits.h``'s EX_IOERR."""
 MAX_SEED = 2**31 - 1
 MAX_BATCH = 1024
 """The most seeds one ``--seeds`` batch may hold (a guard against typos such as ``0-100000``)."""
@@ -382,6 +384,17 @@ def run_batched(
     return run_dir
 
 
+def write_failure(err: OSError, run_dir: Path) -> str:
+    """One line for a run stopped by a failed write: what failed, what is intact, how to go on."""
+    from rfqd_jax.atomic import describe_write_failure
+    from rfqd_jax.checkpoint import committed_steps
+
+    steps = committed_steps(run_dir)
+    kept = f"checkpoint {steps[-1]} and those before it are intact" if steps else "no checkpoint had been committed"
+    how = f"--resume {run_dir}" if (run_dir / "config.yaml").is_file() else "the same command"
+    return f"{describe_write_failure(err, run_dir)}; nothing committed is lost ({kept}); free space or fix the permissions, then continue with {how}"
+
+
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point; returns the exit status."""
     args = parse_args(argv)
@@ -414,6 +427,9 @@ def main(argv: list[str] | None = None) -> int:
     except CheckpointError as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_CONFIG_ERROR
+    except OSError as err:  # disk full, no permission: checkpoints, logs, results alike
+        print(f"error: {write_failure(err, Path(config.loop.run_dir))}", file=sys.stderr)
+        return EXIT_WRITE_ERROR
     print(f"run directory: {run_dir}")
     return 0
 

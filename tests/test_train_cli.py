@@ -1,5 +1,6 @@
 """The command line: config errors, a run directory, SIGKILL-and-resume bit for bit, batched seeds."""
 
+import errno
 import os
 import shutil
 import signal
@@ -351,3 +352,95 @@ def test_bad_input_is_one_line_and_exit_2(make_args, needles, tmp_path, capsys):
         assert needle in err
     assert "Traceback" not in out + err
     assert not (tmp_path / "run" / "metrics.csv").exists()
+
+
+FULL_DISK = (
+    'RESOURCE_EXHAUSTED: Error writing "world.mujoco_state/0" in OCDBT database at local file "{d}/": Failed writing: '
+    '"{d}/d/d610ed58": Failed to write 596 bytes to file 18: No space left on device [os_error_code=\'28\']'
+)
+"""What orbax's array writer raised on a full disk (a 2 MB tmpfs, orbax 0.11, tensorstore; 2026-12-22)."""
+
+
+def _fail_checkpoint_35(monkeypatch, run_dir):
+    import orbax.checkpoint as ocp
+
+    save = ocp.CheckpointManager.save
+
+    def saving(self, step, *args, **kwargs):
+        if step == 35:
+            raise ValueError(FULL_DISK.format(d=run_dir / "checkpoints" / "35.orbax-checkpoint-tmp"))
+        return save(self, step, *args, **kwargs)
+
+    monkeypatch.setattr(ocp.CheckpointManager, "save", saving)
+
+
+def _fail_digests_35(monkeypatch, run_dir):
+    from rfqd_jax import checkpoint
+
+    write = checkpoint.write_atomic
+
+    def writing(path, data):
+        if path.parent.name == "35":
+            raise PermissionError(errno.EACCES, "Permission denied", str(path))
+        write(path, data)
+
+    monkeypatch.setattr(checkpoint, "write_atomic", writing)
+
+
+def _fail_row_33(monkeypatch, run_dir):
+    import csv
+
+    writerow = csv.DictWriter.writerow
+
+    def writing(self, row):
+        if row.get("evaluation") == 33:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return writerow(self, row)
+
+    monkeypatch.setattr(csv.DictWriter, "writerow", writing)
+
+
+def _read_only_checkpoints(monkeypatch, run_dir):
+    (run_dir / "checkpoints").chmod(0o555)  # the test gives the mode back
+
+
+@pytest.mark.parametrize(
+    "fail,needle,kept",
+    [
+        (_fail_checkpoint_35, "no space left on device writing {d}/checkpoints/35.orbax-checkpoint-tmp/d/", 30),
+        (_fail_digests_35, "permission denied writing {d}/checkpoints/35/state_files.sha256.json", 35),
+        (_fail_row_33, "no space left on device writing {d}/metrics.csv", 30),
+        pytest.param(_read_only_checkpoints, "permission denied writing {d}/checkpoints/35", 30, marks=pytest.mark.skipif(
+            os.geteuid() == 0, reason="root writes into a read-only directory: the monkeypatched cases stand for it")),
+    ],
+    ids=["checkpoint-disk-full", "digests-permission-denied", "metrics-disk-full", "read-only-checkpoints"],
+)
+def test_a_failed_write_ends_in_one_line_and_the_run_resumes_to_the_same_bytes(
+    fail, needle, kept, reliability_run, tmp_path, capsys, monkeypatch
+):
+    """A full disk or a permission denied, on a checkpoint, its digests or a metrics row: one line
+    saying what failed, that nothing committed is lost and how to go on, exit 74; resumed once
+    the disk has room, the run ends as the uninterrupted one."""
+    from rfqd_jax.train import EXIT_WRITE_ERROR, main
+
+    run_dir = tmp_path / "run"
+    shutil.copytree(reliability_run, run_dir)
+    for step in (35, 40):  # what a run stopped during evaluation 31 leaves
+        shutil.rmtree(run_dir / "checkpoints" / str(step))
+    log = run_dir / "metrics.csv"
+    log.write_bytes(b"".join(log.read_bytes().splitlines(keepends=True)[:31]))
+    (run_dir / "archive.npz").unlink()
+    fail(monkeypatch, run_dir)
+    try:
+        assert main(["--resume", str(run_dir)]) == EXIT_WRITE_ERROR
+    finally:
+        (run_dir / "checkpoints").chmod(0o755)
+        monkeypatch.undo()
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert needle.format(d=run_dir.absolute() if "checkpoints" in needle else run_dir) in err
+    assert f"nothing committed is lost (checkpoint {kept} and those before it are intact)" in err
+    assert err.strip().endswith(f"continue with --resume {run_dir}")
+    assert main(["--resume", str(run_dir)]) == 0
+    assert log.read_bytes() == (reliability_run / "metrics.csv").read_bytes()
+    _same_archives(run_dir, reliability_run)
