@@ -45,6 +45,10 @@ class CheckpointError(RuntimeError):
     """No usable checkpoint, or one that does not belong to this config."""
 
 
+class NoIntactCheckpoint(CheckpointError):
+    """The run directory holds checkpoints (or none), and not one of them is intact."""
+
+
 class CheckpointWriteError(OSError):
     """A checkpoint could not be written (disk full, no permission, ...): those before it are intact.
 
@@ -274,7 +278,7 @@ class RunCheckpoints:
             else:
                 runner.counters = Counters(**python["counters"])
             return Restored(evaluation=step, skipped=skipped)
-        raise CheckpointError("no intact checkpoint to resume from" + (f" (damaged: {skipped})" if skipped else ""))
+        raise NoIntactCheckpoint("no intact checkpoint to resume from" + (f" (damaged: {skipped})" if skipped else ""))
 
     def _load(self, step: int, runner: AnyRunner, allow_config_change: bool) -> tuple[dict[str, Any], dict[str, Any]]:
         """The verified JSON side and arrays of checkpoint ``step`` (the replay buffer as saved, cut).

@@ -228,7 +228,7 @@ def _begin(
         CheckpointError: a new run into a directory that holds one, or checkpoints none of
             which is intact.
     """
-    from rfqd_jax.checkpoint import CheckpointError
+    from rfqd_jax.checkpoint import CheckpointError, NoIntactCheckpoint
     from rfqd_jax.run_log import read_metrics, truncate_metrics
 
     if not resume:
@@ -244,9 +244,7 @@ def _begin(
         return [[] for _ in dirs]
     try:
         restored = checkpoints.restore(runner, allow_config_change)
-    except CheckpointError as err:
-        if "no intact checkpoint" not in str(err):
-            raise
+    except NoIntactCheckpoint as err:
         raise CheckpointError(
             f"{err}; to start the run over from its config.yaml, move {run_dir / 'checkpoints'} aside and --resume {run_dir} again"
         ) from None

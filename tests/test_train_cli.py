@@ -200,6 +200,7 @@ def test_batched_damaged_checkpoint_is_refused(tmp_path):
     proc = _train("--run-dir", str(run_dir), "--seeds", "0-1", *TINY, "loop.algorithm=vanilla_qd", "loop.budget=3")
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert sorted(_checkpoint_steps(run_dir)) == [0, 3]
+    logs = {seed: (run_dir / f"seed{seed}" / "metrics.csv").read_bytes() for seed in (0, 1)}
     for step in (0, 3):
         state = run_dir / "checkpoints" / str(step) / "state"
         victim = max((p for p in state.rglob("*") if p.is_file()), key=lambda p: p.stat().st_size)
@@ -211,6 +212,14 @@ def test_batched_damaged_checkpoint_is_refused(tmp_path):
     assert "error: no intact checkpoint to resume from (damaged: [3, 0])" in resumed.stderr
     assert "checkpoint 3 is damaged (file digest mismatch)" in resumed.stdout
     assert "Traceback" not in resumed.stderr
+    advice = f"to start the run over from its config.yaml, move {run_dir / 'checkpoints'} aside and --resume {run_dir} again"
+    assert advice in resumed.stderr
+    (run_dir / "checkpoints").rename(run_dir / "checkpoints.damaged")  # as the line says
+    again = _train("--resume", str(run_dir), timeout=300)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert "holds no checkpoint yet" in again.stdout
+    for seed in (0, 1):  # both seeds run again from evaluation 0, as before
+        assert (run_dir / f"seed{seed}" / "metrics.csv").read_bytes() == logs[seed]
 
 
 @pytest.mark.parametrize(
