@@ -8,14 +8,23 @@ SHA-256 of every array and one of the JSON side). A batched run (:class:`Batched
 saves the same with a leading seed axis on every array, one counters mapping per seed and
 its seeds. Orbax writes to a temporary directory and renames it when complete, so a run
 killed mid-save leaves only complete checkpoints; then the SHA-256 of every array file is
-written beside them. On restore the file digests are checked before orbax reads a file, then
-both digests are recomputed; a damaged checkpoint is reported and skipped for the previous one.
+written beside them (a checkpoint killed before they were written is verified by its array
+digest on restore, and they are written then). On restore the file digests are checked before
+orbax reads a file, then both digests are recomputed; a damaged checkpoint is reported and
+skipped for the previous one, and once an intact one is restored the damaged ones are moved
+aside (``checkpoints/40.damaged``, kept for inspection) so the resumed run can save its
+checkpoint 40 again.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
+import logging
+import os
+import re
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,12 +36,25 @@ import orbax.checkpoint as ocp
 from rfqd_jax.algorithms.counters import Counters
 from rfqd_jax.algorithms.loop import LoopArrays, Runner
 from rfqd_jax.algorithms.replications import BatchedRunner
+from rfqd_jax.atomic import os_error_in, write_atomic
 from rfqd_jax.config import Config, ConfigError, config_from_dict, config_to_dict
 from rfqd_jax.model.replay_buffer import ReplayBuffer, init_buffer
 
 
 class CheckpointError(RuntimeError):
     """No usable checkpoint, or one that does not belong to this config."""
+
+
+class NoIntactCheckpoint(CheckpointError):
+    """The run directory holds checkpoints (or none), and not one of them is intact."""
+
+
+class CheckpointWriteError(OSError):
+    """A checkpoint could not be written (disk full, no permission, ...): those before it are intact.
+
+    ``errno``, ``strerror`` and ``filename`` are those of the failed write (``filename`` the
+    checkpoint's directory where the file system error names no file).
+    """
 
 
 _RING_FIELDS = ("inputs", "targets", "valid", "insertion_index")
@@ -114,19 +136,45 @@ def _file_digests(step_dir: Path) -> dict[str, str]:
     return {str(p.relative_to(step_dir)): hashlib.sha256(p.read_bytes()).hexdigest() for p in files}
 
 
+@contextlib.contextmanager
+def _orbax_errors_unlogged() -> Iterator[None]:
+    """Orbax's writer threads log a failed write with its traceback (``absl`` ERROR) before the
+    save raises it: the save's caller reports the error (a full disk in one line), so not twice."""
+    logger = logging.getLogger("absl")
+    level = logger.level
+    logger.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
+
+
+_TENSORSTORE_OS_ERROR = re.compile(r"\[os_error_code='(\d+)'\]")
+_TENSORSTORE_FILE = re.compile(r'Failed (?:writing|to open): "([^"]+)"')
+
+
+def _tensorstore_os_error(err: BaseException) -> OSError | None:
+    """The file system error that tensorstore (orbax's array writer) reports in its message, e.g.
+    ``Failed writing: "PATH": ... No space left on device [os_error_code='28']``, as an :class:`OSError`."""
+    code = _TENSORSTORE_OS_ERROR.search(str(err))
+    if code is None:
+        return None
+    number = int(code.group(1))
+    path = _TENSORSTORE_FILE.search(str(err))
+    return OSError(number, os.strerror(number), path.group(1) if path else None)
+
+
 def has_checkpoint(run_dir: Path) -> bool:
     """Whether ``run_dir`` holds a checkpoint that :meth:`RunCheckpoints.steps` lists (a run to resume).
 
     Orbax commits a checkpoint by renaming its temporary directory to the step number; this
     looks for such a directory without opening a manager (which would create ``checkpoints/``).
     """
-    root = Path(run_dir) / "checkpoints"
-    return root.is_dir() and any(p.is_dir() and p.name.isdigit() for p in root.iterdir())
+    return bool(committed_steps(run_dir))
 
 
-def checkpoint_steps(run_dir: Path) -> list[int]:
-    """The evaluations of the committed checkpoints in ``run_dir``, oldest first, found as
-    :func:`has_checkpoint` finds them (no manager opened)."""
+def committed_steps(run_dir: Path) -> list[int]:
+    """The evaluations of the committed checkpoints in ``run_dir``, oldest first (no manager opened)."""
     root = Path(run_dir) / "checkpoints"
     return sorted(int(p.name) for p in root.iterdir() if p.is_dir() and p.name.isdigit()) if root.is_dir() else []
 
@@ -148,7 +196,23 @@ class RunCheckpoints:
         return sorted(self._manager.all_steps())
 
     def save(self, runner: AnyRunner) -> None:
-        """Checkpoint ``runner`` at its current evaluation (blocking until written)."""
+        """Checkpoint ``runner`` at its current evaluation (blocking until written).
+
+        Raises:
+            CheckpointWriteError: a file system error (disk full, permission denied, ...);
+                the checkpoints committed before are untouched.
+        """
+        try:
+            with _orbax_errors_unlogged():
+                self._save(runner)
+        except Exception as err:
+            failed = os_error_in(err) or _tensorstore_os_error(err)
+            if failed is None:
+                raise
+            where = failed.filename or str(self._root / str(runner.evaluation))
+            raise CheckpointWriteError(failed.errno, failed.strerror or str(failed), where) from err
+
+    def _save(self, runner: AnyRunner) -> None:
         rows = filled_rows(runner.arrays.buffer)
         tree = _to_saveable(runner.arrays, runner.world.get_state(), rows)
         python = {**_python_state(runner), "buffer_rows": rows}
@@ -157,10 +221,24 @@ class RunCheckpoints:
         step = runner.evaluation
         self._manager.save(step, args=args, force=True)
         self._manager.wait_until_finished()
+        self._write_file_digests(step)
+
+    def _write_file_digests(self, step: int) -> None:
+        """The SHA-256 of every array file of committed checkpoint ``step``, beside them."""
         step_dir = self._root / str(step)
-        partial = step_dir / f"{_FILE_DIGESTS}.tmp"
-        partial.write_text(json.dumps(_file_digests(step_dir)))
-        partial.replace(step_dir / _FILE_DIGESTS)
+        write_atomic(step_dir / _FILE_DIGESTS, json.dumps(_file_digests(step_dir)))
+
+    def _set_aside(self, step: int) -> Path:
+        """Move damaged checkpoint ``step`` to ``checkpoints/<step>.damaged`` (``.damaged.1``, ...
+        if taken), out of the manager's steps: a resumed run saves that step again."""
+        target = self._root / f"{step}.damaged"
+        n = 0
+        while target.exists():
+            n += 1
+            target = self._root / f"{step}.damaged.{n}"
+        (self._root / str(step)).rename(target)
+        self._manager.reload()
+        return target
 
     def restore(self, runner: AnyRunner, allow_config_change: bool = False) -> Restored:
         """Load the newest intact checkpoint into ``runner``.
@@ -190,6 +268,8 @@ class RunCheckpoints:
             arrays = jax.tree_util.tree_map(jax.numpy.asarray, arrays.replace(buffer=buffer)).replace(
                 key=jax.random.wrap_key_data(jax.numpy.asarray(arrays.key))
             )
+            for damaged in skipped:
+                print(f"damaged checkpoint {damaged} moved to {self._set_aside(damaged)} (kept for inspection)")
             runner.world.set_state(tree["world"])
             runner.arrays = runner.place(arrays)
             if isinstance(runner, BatchedRunner):
@@ -197,7 +277,7 @@ class RunCheckpoints:
             else:
                 runner.counters = Counters(**python["counters"])
             return Restored(evaluation=step, skipped=skipped)
-        raise CheckpointError("no intact checkpoint to resume from" + (f" (damaged: {skipped})" if skipped else ""))
+        raise NoIntactCheckpoint("no intact checkpoint to resume from" + (f" (damaged: {skipped})" if skipped else ""))
 
     def _load(self, step: int, runner: AnyRunner, allow_config_change: bool) -> tuple[dict[str, Any], dict[str, Any]]:
         """The verified JSON side and arrays of checkpoint ``step`` (the replay buffer as saved, cut).
@@ -240,6 +320,8 @@ class RunCheckpoints:
         if _digest(tree) != meta.get("digest"):
             raise _Damaged("digest mismatch")
         _check_shapes(step, tree, template, python, runner, changed)
+        if not listed.exists():  # killed between orbax's commit and the digests: intact, now listed
+            self._write_file_digests(step)
         return python, tree
 
 

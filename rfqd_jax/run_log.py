@@ -16,6 +16,7 @@ import numpy as np
 import yaml
 from tensorboardX import SummaryWriter
 
+from rfqd_jax.atomic import write_atomic
 from rfqd_jax.config import Config, config_to_dict
 from rfqd_jax.model.training import TrainReport
 from rfqd_jax.qd.repertoire import Repertoire
@@ -28,8 +29,8 @@ IMAGINATION_SCALARS = ("refills", "imagined_generations", "empty_imagination", "
 
 
 def write_config(config: Config, run_dir: Path) -> None:
-    """``config.yaml``: every setting of the run, defaults included."""
-    (run_dir / "config.yaml").write_text(yaml.safe_dump(config_to_dict(config), sort_keys=False))
+    """``config.yaml``: every setting of the run, defaults included (written atomically)."""
+    write_atomic(run_dir / "config.yaml", yaml.safe_dump(config_to_dict(config), sort_keys=False))
 
 
 def seed_dir(run_dir: Path, seed: int) -> Path:
@@ -39,7 +40,7 @@ def seed_dir(run_dir: Path, seed: int) -> Path:
 
 def write_seeds(run_dir: Path, seeds: list[int]) -> None:
     """``seeds.yaml``: marks ``run_dir`` as batched replications of ``seeds``."""
-    (Path(run_dir) / "seeds.yaml").write_text(yaml.safe_dump({"seeds": list(seeds)}))
+    write_atomic(Path(run_dir) / "seeds.yaml", yaml.safe_dump({"seeds": list(seeds)}))
 
 
 def read_seeds(run_dir: Path) -> list[int] | None:
@@ -65,7 +66,8 @@ class MetricsLog:
     and, at an evaluation that retrained the model, its losses (:func:`training_scalars`, as
     ``model/...``).
 
-    A continued run keeps the columns of the file it continues: a column that a later version
+    Every line ends with CRLF (the CSV standard's, and the :mod:`csv` module's default), also in
+    a continued file. A continued run keeps the columns of the file it continues: a column that a later version
     logs and the run's earlier rows lack is left out of it (warned once), so that the rows stay
     aligned with the header; a column the file has and a row lacks stays empty.
     """
@@ -79,16 +81,23 @@ class MetricsLog:
                 print(f"{self._path} predates the columns {', '.join(dropped)}: this run goes on without them", file=sys.stderr)
             fields = header
         self._file = self._path.open("a", newline="")
-        self._writer = csv.DictWriter(self._file, fieldnames=fields, extrasaction="ignore")
+        self._writer = csv.DictWriter(self._file, fieldnames=fields, extrasaction="ignore", lineterminator="\r\n")
         if not header:
             self._writer.writeheader()
         self._tb = SummaryWriter(str(run_dir / "tensorboard"))
 
     def append(self, row: dict[str, Any], train_report: TrainReport | None = None) -> None:
         """Write one row (flushed, so a killed run loses nothing already logged); ``train_report``:
-        the retraining this evaluation ran, if it ran one."""
-        self._writer.writerow(row)
-        self._file.flush()
+        the retraining this evaluation ran, if it ran one.
+
+        Raises:
+            OSError: the write failed (disk full, ...), named with this log's path.
+        """
+        try:
+            self._writer.writerow(row)
+            self._file.flush()
+        except OSError as err:
+            raise OSError(err.errno, err.strerror, str(self._path)) from err
         step = row["evaluation"]
         for key in SCALARS:
             self._tb.add_scalar(key, row[key], step)
@@ -175,13 +184,20 @@ def _header(path: Path) -> list[str]:
 
 
 def truncate_metrics(run_dir: Path, evaluation: int) -> None:
-    """Drop rows logged after ``evaluation`` (they will be logged again by the resumed run)."""
+    """Drop rows logged after ``evaluation`` (they will be logged again by the resumed run).
+
+    The kept rows keep their bytes (line endings included: :class:`MetricsLog` ends every
+    line with the CSV standard's CRLF), so a resumed run's file is the uninterrupted run's byte
+    for byte. A last line cut short by a kill (no line ending) is dropped, as is a header cut
+    short (the file is then emptied and the resumed run writes the header again).
+    """
     path = run_dir / "metrics.csv"
     if not path.exists():
         return
-    lines = path.read_bytes().splitlines(keepends=True)  # bytes: the csv module's \r\n line ends stay as written
-    kept = lines[:1] + [ln for ln in lines[1:] if int(ln.split(b",", 1)[0]) <= evaluation]
-    path.write_bytes(b"".join(kept))
+    lines = path.read_bytes().splitlines(keepends=True)
+    complete = [ln for ln in lines if ln.endswith(b"\n")]
+    kept = complete[:1] + [ln for ln in complete[1:] if int(ln.split(b",", 1)[0]) <= evaluation]
+    write_atomic(path, b"".join(kept))
 
 
 def save_archive(repertoire: Repertoire, path: Path) -> None:

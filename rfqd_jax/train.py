@@ -43,6 +43,8 @@ from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
+import yaml
+
 from rfqd_jax.config import Config, ConfigError, load_config
 
 if TYPE_CHECKING:
@@ -52,6 +54,8 @@ if TYPE_CHECKING:
     from rfqd_jax.qd.repertoire import Repertoire
 
 EXIT_CONFIG_ERROR = 2
+EXIT_WRITE_ERROR = 74
+"""A run's file could not be written (disk full, permission denied): ``sysexits.h``'s EX_IOERR."""
 MAX_SEED = 2**31 - 1
 MAX_BATCH = 1024
 """The most seeds one ``--seeds`` batch may hold (a guard against typos such as ``0-100000``)."""
@@ -155,10 +159,52 @@ def resolve_config(args: argparse.Namespace) -> Config:
     overrides = list(args.overrides)
     if args.resume is not None:
         overrides.append(f"loop.run_dir={args.resume}")
-        return load_config(args.config or Path(args.resume) / "config.yaml", overrides)
+        return load_config(args.config or saved_config_path(Path(args.resume)), overrides)
     if args.run_dir is not None:
         overrides.append(f"loop.run_dir={args.run_dir}")
     return load_config(args.config or default_config_path(), overrides)
+
+
+def saved_config_path(run_dir: Path) -> Path:
+    """The ``config.yaml`` of the run in ``run_dir`` (what ``--resume`` continues).
+
+    Raises:
+        ConfigError: ``run_dir`` is not a directory, or holds no ``config.yaml`` (a run writes
+            it before anything else, so the run never began: the message says how to start it).
+    """
+    if not run_dir.is_dir():
+        raise ConfigError(f"--resume {run_dir}: " + ("not a directory" if run_dir.exists() else "no such run directory"))
+    path = run_dir / "config.yaml"
+    if not path.exists():
+        raise ConfigError(
+            f"--resume {run_dir}: it holds no config.yaml (not a run, or one stopped before it began); "
+            f"start it with --run-dir {run_dir} and its settings"
+        )
+    redo = "restore it, or resume with --config FILE holding the run's settings"
+    try:
+        text = path.read_bytes()
+    except OSError as err:
+        raise ConfigError(f"{path}: cannot be read ({err.strerror})") from None
+    if not text.strip():
+        raise ConfigError(f"{path} is empty: the run's settings are lost; {redo}")
+    try:
+        data = yaml.safe_load(text.decode("utf-8"))
+    except UnicodeDecodeError:
+        reason: str | None = "not UTF-8 text"
+    except yaml.YAMLError:
+        reason = "not valid YAML"
+    else:
+        reason = None if isinstance(data, dict) else "not a mapping of sections"
+    if reason is not None:
+        raise ConfigError(f"{path} is damaged ({reason}); {redo}")
+    return path
+
+
+def check_run_dir(config: Config) -> None:
+    """Raise :class:`ConfigError` if ``config.loop.run_dir`` exists and is not a directory."""
+    run_dir = Path(config.loop.run_dir)
+    if run_dir.exists() and not run_dir.is_dir():
+        raise ConfigError(f"loop.run_dir: {run_dir} is a file, not a directory; pick another --run-dir")
 
 
 class _StopRequest:
@@ -210,8 +256,7 @@ def run(
     run_dir.mkdir(parents=True, exist_ok=True)
     runner = Runner(config)
     checkpoints = RunCheckpoints(run_dir, config.loop.keep_checkpoints)
-    rows = _begin(runner, checkpoints, run_dir, [run_dir], resume, allow_config_change)
-    write_config(config, run_dir)
+    rows = _begin(runner, checkpoints, run_dir, [run_dir], resume, allow_config_change, lambda: write_config(config, run_dir))
     with stop or _StopRequest() as stop:  # a signal during the results' writing waits for it too
         watch = _execute(runner, checkpoints, run_dir, [run_dir], rows, progress, lambda: [runner.step()], stop)
         _write_results(config, run_dir, runner.arrays.real, runner.arena, rows[0])
@@ -240,10 +285,10 @@ def finished_message(run_dir: Path, budget: int, seeds: list[int] | None) -> str
     seed's for batched replications) are written. Cheap (it lists files), for the CLI to answer
     ``--resume`` of a finished run before building anything.
     """
-    from rfqd_jax.checkpoint import checkpoint_steps
+    from rfqd_jax.checkpoint import committed_steps
     from rfqd_jax.run_log import seed_dir
 
-    steps = checkpoint_steps(run_dir)
+    steps = committed_steps(run_dir)
     dirs = [run_dir] if seeds is None else [seed_dir(run_dir, s) for s in seeds]
     if not steps or steps[-1] != budget or not all((d / "archive.npz").exists() for d in dirs):
         return None
@@ -254,23 +299,48 @@ def finished_message(run_dir: Path, budget: int, seeds: list[int] | None) -> str
 
 
 def _begin(
-    runner: AnyRunner, checkpoints: RunCheckpoints, run_dir: Path, dirs: list[Path], resume: bool, allow_config_change: bool
+    runner: AnyRunner,
+    checkpoints: RunCheckpoints,
+    run_dir: Path,
+    dirs: list[Path],
+    resume: bool,
+    allow_config_change: bool,
+    write_settings: Callable[[], None],
 ) -> list[list[dict[str, Any]]]:
     """Restore ``runner`` from the newest intact checkpoint in ``run_dir`` (``resume``) or checkpoint evaluation 0.
+
+    ``write_settings`` writes the run's settings files (``config.yaml``, ...): before checkpoint
+    0, so that a run killed at any moment can be resumed (a run resumed before its first
+    checkpoint was committed starts from evaluation 0 with its saved config), and after a
+    restore (a resume may change bookkeeping keys).
 
     Returns the metric rows each of ``dirs`` (``[run_dir]``, or one per seed) holds up to the
     restored evaluation.
 
     Raises:
-        CheckpointError: a new run into a directory that holds one, or no intact checkpoint to resume.
+        CheckpointError: a new run into a directory that holds one, or checkpoints none of
+            which is intact.
     """
+    from rfqd_jax.checkpoint import CheckpointError, NoIntactCheckpoint
     from rfqd_jax.run_log import read_metrics, truncate_metrics
 
     if not resume:
         refuse_existing_run(run_dir, dirs)
-        checkpoints.save(runner)  # evaluation 0: a run killed before its first checkpoint can still be resumed
+    elif not checkpoints.steps():
+        print(f"{run_dir} holds no checkpoint yet (it was stopped while starting): starting it with its config.yaml")
+        for d in dirs:
+            truncate_metrics(d, 0)
+    if not resume or not checkpoints.steps():
+        write_settings()
+        checkpoints.save(runner)  # evaluation 0: a run killed before its first periodic checkpoint can still be resumed
         return [[] for _ in dirs]
-    restored = checkpoints.restore(runner, allow_config_change)
+    try:
+        restored = checkpoints.restore(runner, allow_config_change)
+    except NoIntactCheckpoint as err:
+        raise CheckpointError(
+            f"{err}; to start the run over from its config.yaml, move {run_dir / 'checkpoints'} aside and --resume {run_dir} again"
+        ) from None
+    write_settings()
     rows = []
     for d in dirs:
         truncate_metrics(d, restored.evaluation)
@@ -393,12 +463,15 @@ def run_batched(
     dirs = [seed_dir(run_dir, s) for s in seeds]
     runner = BatchedRunner(config, seeds)
     checkpoints = RunCheckpoints(run_dir, config.loop.keep_checkpoints)
-    rows = _begin(runner, checkpoints, run_dir, dirs, resume, allow_config_change)
-    write_config(config, run_dir)
-    write_seeds(run_dir, seeds)
-    for s, d in zip(seeds, dirs):
-        d.mkdir(exist_ok=True)
-        write_config(seed_config(config, run_dir, s), d)
+
+    def write_settings() -> None:  # seeds.yaml first: a run dir with a config.yaml and none would resume as one seed
+        write_seeds(run_dir, seeds)
+        write_config(config, run_dir)
+        for s, d in zip(seeds, dirs):
+            d.mkdir(exist_ok=True)
+            write_config(seed_config(config, run_dir, s), d)
+
+    rows = _begin(runner, checkpoints, run_dir, dirs, resume, allow_config_change, write_settings)
     with stop or _StopRequest() as stop:  # as in run()
         watch = _execute(runner, checkpoints, run_dir, dirs, rows, progress, runner.step, stop)
         for i, (s, d) in enumerate(zip(seeds, dirs)):
@@ -410,6 +483,17 @@ def run_batched(
 
 EXIT_SIGNAL = 128
 """A run stopped by a signal exits with this plus the signal's number (130 for SIGINT, 143 for SIGTERM)."""
+
+
+def write_failure(err: OSError, run_dir: Path) -> str:
+    """One line for a run stopped by a failed write: what failed, what is intact, how to go on."""
+    from rfqd_jax.atomic import describe_write_failure
+    from rfqd_jax.checkpoint import committed_steps
+
+    steps = committed_steps(run_dir)
+    kept = f"checkpoint {steps[-1]} and those before it are intact" if steps else "no checkpoint had been committed"
+    how = f"--resume {run_dir}" if (run_dir / "config.yaml").is_file() else "the same command"
+    return f"{describe_write_failure(err, run_dir)}; nothing committed is lost ({kept}); free space or fix the permissions, then continue with {how}"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -434,6 +518,7 @@ def _main(args: argparse.Namespace) -> int:
         from rfqd_jax.world.timing import BehaviourTiming
 
         BehaviourTiming.from_config(config.world)
+        check_run_dir(config)
     except ConfigError as err:
         print(f"config error: {err}", file=sys.stderr)
         return EXIT_CONFIG_ERROR
@@ -473,6 +558,9 @@ def _main(args: argparse.Namespace) -> int:
     except CheckpointError as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_CONFIG_ERROR
+    except OSError as err:  # disk full, no permission: checkpoints, logs, results alike
+        print(f"error: {write_failure(err, Path(config.loop.run_dir))}", file=sys.stderr)
+        return EXIT_WRITE_ERROR
     print(f"run directory: {run_dir}")
     return 0 if stop.signum is None else EXIT_SIGNAL + stop.signum
 

@@ -47,15 +47,6 @@ def test_a_run_resumed_over_an_older_log_goes_on_in_its_columns(tmp_path: Path, 
         assert rows == [{k: v for k, v in row.items() if k != NEW_COLUMN} for row in expected]
 
 
-def test_truncating_the_log_keeps_its_line_ends(tmp_path: Path):
-    """The csv module ends lines with \\r\\n; the rows a resume keeps are left byte for byte."""
-    with (tmp_path / "metrics.csv").open("w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerows([["evaluation", "mode"], [1, "random"], [2, "candidate"], [3, "recovery"]])
-    truncate_metrics(tmp_path, 2)
-    assert (tmp_path / "metrics.csv").read_bytes() == b"evaluation,mode\r\n1,random\r\n2,candidate\r\n"
-
-
 def test_tensorboard_holds_a_retraining_and_the_imagination_at_their_evaluations(tmp_path: Path):
     """Values written through MetricsLog come back from the event file, at their evaluation."""
     from rfqd_jax.model.training import TrainReport
@@ -80,3 +71,19 @@ def test_tensorboard_holds_a_retraining_and_the_imagination_at_their_evaluations
     assert scalars["imagination/imagined_generations"] == [(1, 7.0), (2, 7.0)]
     assert scalars["imagination/passing_candidates"] == [(2, 3.0)]  # none where the policy did not choose
     assert scalars["qd_score"] == [(1, 1.0), (2, 1.0)]
+
+
+def test_truncating_the_log_keeps_the_bytes_of_the_rows_kept(tmp_path: Path):
+    """CRLF rows stay CRLF; a row or a header cut short by a kill is dropped."""
+    from rfqd_jax.run_log import truncate_metrics
+
+    log = tmp_path / "metrics.csv"
+    rows = [b"evaluation,mode\r\n"] + [f"{n},random\r\n".encode() for n in range(1, 6)]
+    log.write_bytes(b"".join(rows) + b"6,rand")
+    truncate_metrics(tmp_path, 4)
+    assert log.read_bytes() == b"".join(rows[:5])
+    truncate_metrics(tmp_path, 40)
+    assert log.read_bytes() == b"".join(rows[:5])
+    log.write_bytes(b"evaluation,mo")
+    truncate_metrics(tmp_path, 4)
+    assert log.read_bytes() == b""

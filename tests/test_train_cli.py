@@ -1,6 +1,7 @@
 """The command line: config errors, a run directory, SIGKILL-and-resume bit for bit, batched seeds, the console."""
 
 import contextlib
+import errno
 import io
 import os
 import re
@@ -9,12 +10,13 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 
-from rfqd_jax.checkpoint import checkpoint_steps
+from rfqd_jax.checkpoint import committed_steps
 from rfqd_jax.run_log import read_metrics, read_scalars
 from rfqd_jax.train import main
 from tests.helpers import SMALL_CIRCLE, TINY
@@ -62,11 +64,6 @@ def test_missing_config_file_is_a_clean_error(tmp_path):
     assert proc.returncode == 2 and "cannot be read" in proc.stderr and "Traceback" not in proc.stderr
 
 
-def _checkpoint_steps(run_dir) -> list[int]:
-    ckpt = run_dir / "checkpoints"
-    return [int(p.name) for p in ckpt.glob("*") if p.name.isdigit()] if ckpt.exists() else []
-
-
 def _logged_rows(run_dir) -> int:
     path = run_dir / "metrics.csv"
     return max(len(path.read_text().splitlines()) - 1, 0) if path.exists() else 0
@@ -93,8 +90,8 @@ def test_sigkill_and_resume_ends_bit_for_bit_identical(tmp_path):
     assert ref.returncode == 0, ref.stderr[-2000:]
     run_dir = tmp_path / "killed"
     _kill_when(["--run-dir", str(run_dir), *common], lambda: _logged_rows(run_dir) >= 1)
-    assert _checkpoint_steps(run_dir) == [0]  # only the one written before the first evaluation
-    _kill_when(["--resume", str(run_dir)], lambda: max(_checkpoint_steps(run_dir)) >= 15)
+    assert committed_steps(run_dir) == [0]  # only the one written before the first evaluation
+    _kill_when(["--resume", str(run_dir)], lambda: max(committed_steps(run_dir)) >= 15)
     resumed = _train("--resume", str(run_dir))
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert "resuming" in resumed.stdout
@@ -203,7 +200,8 @@ def test_batched_damaged_checkpoint_is_refused(tmp_path):
     run_dir = tmp_path / "run"
     proc = _train("--run-dir", str(run_dir), "--seeds", "0-1", *TINY, "loop.algorithm=vanilla_qd", "loop.budget=3")
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert sorted(_checkpoint_steps(run_dir)) == [0, 3]
+    assert sorted(committed_steps(run_dir)) == [0, 3]
+    logs = {seed: (run_dir / f"seed{seed}" / "metrics.csv").read_bytes() for seed in (0, 1)}
     for step in (0, 3):
         state = run_dir / "checkpoints" / str(step) / "state"
         victim = max((p for p in state.rglob("*") if p.is_file()), key=lambda p: p.stat().st_size)
@@ -215,6 +213,14 @@ def test_batched_damaged_checkpoint_is_refused(tmp_path):
     assert "error: no intact checkpoint to resume from (damaged: [3, 0])" in resumed.stderr
     assert "checkpoint 3 is damaged (file digest mismatch)" in resumed.stdout
     assert "Traceback" not in resumed.stderr
+    advice = f"to start the run over from its config.yaml, move {run_dir / 'checkpoints'} aside and --resume {run_dir} again"
+    assert advice in resumed.stderr
+    (run_dir / "checkpoints").rename(run_dir / "checkpoints.damaged")  # as the line says
+    again = _train("--resume", str(run_dir), timeout=300)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert "holds no checkpoint yet" in again.stdout
+    for seed in (0, 1):  # both seeds run again from evaluation 0, as before
+        assert (run_dir / f"seed{seed}" / "metrics.csv").read_bytes() == logs[seed]
 
 
 @pytest.mark.parametrize(
@@ -365,7 +371,7 @@ def test_a_finished_run_extends_with_a_larger_budget(finished, tmp_path):
     assert status == 0, err[-2000:]
     assert f"resuming {run_dir} at evaluation 14" in out and "budget reached: 16/16 evaluations" in out
     assert [r["evaluation"] for r in read_metrics(run_dir)] == list(range(1, 17))
-    assert checkpoint_steps(run_dir)[-1] == 16
+    assert committed_steps(run_dir)[-1] == 16
 
 
 def test_a_seed_directory_with_a_log_is_refused_before_a_runner_is_built(tmp_path, monkeypatch):
@@ -454,9 +460,211 @@ def test_sigint_exits_130_and_sigterm_143_after_checkpointing(tmp_path):
     assert stopped.returncode == 130, stopped.stderr[-2000:]
     at = _logged_rows(run_dir)
     assert f"stopped by SIGINT at evaluation {at}/5000" in stopped.stdout and "Traceback" not in stopped.stderr
-    assert checkpoint_steps(run_dir) == [0, at] and (run_dir / "archive.npz").exists()
+    assert committed_steps(run_dir) == [0, at] and (run_dir / "archive.npz").exists()
     again = _signal_when(["--resume", str(run_dir)], _rows_reach(run_dir, at + 2), signal.SIGTERM)
     assert again.returncode == 143, again.stderr[-2000:]
     assert f"resuming {run_dir} at evaluation {at}" in again.stdout
     assert f"stopped by SIGTERM at evaluation {_logged_rows(run_dir)}/5000" in again.stdout
-    assert checkpoint_steps(run_dir)[-1] == _logged_rows(run_dir) > at
+    assert committed_steps(run_dir)[-1] == _logged_rows(run_dir) > at
+
+
+def _kill_at(moment: str, *args: str) -> None:
+    """``train ARGS`` killed by SIGKILL at ``moment`` (:mod:`tests.kill_points`)."""
+    proc = subprocess.run([sys.executable, "-m", "tests.kill_points", moment, *args], capture_output=True, text=True,
+                          timeout=600, env=ENV, cwd=Path(__file__).resolve().parents[1])
+    assert proc.returncode == -signal.SIGKILL, (moment, proc.returncode, proc.stderr[-2000:])
+
+
+@pytest.mark.slow
+def test_a_run_killed_at_any_moment_resumes_to_the_uninterrupted_runs_bytes(reliability_run, tmp_path):
+    """SIGKILLs at moments drawn from a fixed seed: before checkpoint 0 (only the settings written),
+    between checkpoint 0's commit and its digests, the same at a periodic checkpoint, after a
+    row past the newest checkpoint, and once from outside mid-evaluation; resumed after each,
+    the run ends with the uninterrupted run's metrics.csv and archive.npz, byte for byte."""
+    import random
+
+    from tests.helpers import RELIABILITY_RUN
+
+    rng = random.Random(49)
+    periodic = 5 * rng.randint(1, 3)
+    row = rng.choice([e for e in range(periodic + 1, periodic + 10) if e % 5])
+    outside = rng.randint(row + 3, 34)
+    run_dir = tmp_path / "killed"
+    _kill_at("before-checkpoint:0", "--run-dir", str(run_dir), *RELIABILITY_RUN)
+    assert (run_dir / "config.yaml").exists() and committed_steps(run_dir) == []
+    _kill_at("before-digests:0", "--resume", str(run_dir))
+    assert committed_steps(run_dir) == [0] and not (run_dir / "checkpoints" / "0" / "state_files.sha256.json").exists()
+    _kill_at(f"before-digests:{periodic}", "--resume", str(run_dir))
+    assert max(committed_steps(run_dir)) == periodic
+    _kill_at(f"after-row:{row}", "--resume", str(run_dir))
+    assert _logged_rows(run_dir) == row
+    _kill_when(["--resume", str(run_dir)], lambda: _logged_rows(run_dir) >= outside)
+    resumed = _train("--resume", str(run_dir))
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert (run_dir / "metrics.csv").read_bytes() == (reliability_run / "metrics.csv").read_bytes()
+    _same_archives(run_dir, reliability_run)
+    assert (run_dir / "archive.npz").read_bytes() == (reliability_run / "archive.npz").read_bytes()
+
+
+def _bad_config_file(tmp_path) -> list[str]:
+    path = tmp_path / "binary.yaml"
+    path.write_bytes(b"\x89PNG\r\n\x1a\n\x00\xff")
+    return ["--config", str(path)]
+
+
+def _invalid_yaml(tmp_path) -> list[str]:
+    path = tmp_path / "bad.yaml"
+    path.write_text("loop:\n  budget: 10\n  log_every: [1, 2\n")
+    return ["--config", str(path)]
+
+
+def _a_file_as_run_dir(tmp_path) -> list[str]:
+    (tmp_path / "taken").write_text("not a directory\n")
+    return ["--run-dir", str(tmp_path / "taken")]
+
+
+def _run_dir_with(text: bytes | None):
+    def make(tmp_path) -> list[str]:
+        run_dir = tmp_path / "run"
+        (run_dir / "checkpoints" / "0").mkdir(parents=True)
+        if text is not None:
+            (run_dir / "config.yaml").write_bytes(text)
+        return ["--resume", str(run_dir)]
+    return make
+
+
+@pytest.mark.parametrize(
+    "make_args,needles",
+    [
+        (_bad_config_file, ["binary.yaml: not UTF-8 text (byte 0 is 0x89)"]),
+        (_invalid_yaml, ["bad.yaml:4:1: not valid YAML (expected ',' or ']', but got '<stream end>')"]),
+        (lambda p: ["model.hidden_sizes=[-4,16]"], ["model.hidden_sizes[0]: -4 is out of range; allowed: [1, 65536]"]),
+        (lambda p: ["model.hidden_sizes=[]"], ["model.hidden_sizes: empty; allowed: a list of one or more"]),
+        (lambda p: ["repertoire.resolution=[0,0]"], ["repertoire.resolution[0]: 0 is out of range; allowed: [1, 100000]"]),
+        (_a_file_as_run_dir, ["loop.run_dir:", "taken is a file, not a directory"]),
+        (lambda p: ["arena.kind=room", "arena.columns=[[100,100]]"],
+         ["arena.columns[0]: (100.0, 100.0) is outside the room; allowed: x and y in [-2.0, 2.0]"]),
+        (lambda p: ["arena.beta=5"], ["arena.beta: 5.0 must be below the largest distance"]),
+        (_run_dir_with(b""), ["config.yaml is empty: the run's settings are lost"]),
+        (_run_dir_with(b"\n  \n"), ["config.yaml is empty"]),
+        (_run_dir_with(b"seed: 0\nloop: {budget: 4\n"), ["config.yaml is damaged (not valid YAML)"]),
+        (_run_dir_with(b"\xff\xfe\x00"), ["config.yaml is damaged (not UTF-8 text)"]),
+        (_run_dir_with(b"- 1\n"), ["config.yaml is damaged (not a mapping of sections)"]),
+        (_run_dir_with(None), ["holds no config.yaml", "start it with --run-dir"]),
+        (lambda p: ["--resume", str(p / "nowhere")], ["nowhere: no such run directory"]),
+    ],
+    ids=["binary-config", "invalid-yaml", "negative-layer", "no-layers", "zero-resolution", "run-dir-is-a-file",
+         "column-outside-room", "beta-too-large", "empty-run-config", "blank-run-config", "damaged-run-config",
+         "binary-run-config", "list-run-config", "no-run-config", "no-run-dir"],
+)
+def test_bad_input_is_one_line_and_exit_2(make_args, needles, tmp_path, capsys):
+    """Every bad input found by trying to break the CLI: one line on stderr naming the problem,
+    exit status 2, no traceback, nothing run (in process: fast)."""
+    from rfqd_jax.train import main
+
+    args = make_args(tmp_path)
+    if "--run-dir" not in args and "--resume" not in args:
+        args = ["--run-dir", str(tmp_path / "run"), *args]
+    try:
+        code = main(args)
+    except SystemExit as stop:
+        code = stop.code
+    out, err = capsys.readouterr()
+    assert code == 2, (out, err)
+    assert len(err.strip().splitlines()) == 1, err
+    for needle in needles:
+        assert needle in err
+    assert "Traceback" not in out + err
+    assert not (tmp_path / "run" / "metrics.csv").exists()
+
+
+FULL_DISK = (
+    'RESOURCE_EXHAUSTED: Error writing "world.mujoco_state/0" in OCDBT database at local file "{d}/": Failed writing: '
+    '"{d}/d/d610ed58": Failed to write 596 bytes to file 18: No space left on device [os_error_code=\'28\']'
+)
+"""What orbax's array writer raised on a full disk (a 2 MB tmpfs, orbax 0.11, tensorstore; 2026-12-22)."""
+
+
+def _fail_checkpoint_35(monkeypatch, run_dir):
+    import orbax.checkpoint as ocp
+
+    save = ocp.CheckpointManager.save
+
+    def saving(self, step, *args, **kwargs):
+        if step == 35:
+            raise ValueError(FULL_DISK.format(d=run_dir / "checkpoints" / "35.orbax-checkpoint-tmp"))
+        return save(self, step, *args, **kwargs)
+
+    monkeypatch.setattr(ocp.CheckpointManager, "save", saving)
+
+
+def _fail_digests_35(monkeypatch, run_dir):
+    from rfqd_jax import checkpoint
+
+    write = checkpoint.write_atomic
+
+    def writing(path, data):
+        if path.parent.name == "35":
+            raise PermissionError(errno.EACCES, "Permission denied", str(path))
+        write(path, data)
+
+    monkeypatch.setattr(checkpoint, "write_atomic", writing)
+
+
+def _fail_row_33(monkeypatch, run_dir):
+    import csv
+
+    writerow = csv.DictWriter.writerow
+
+    def writing(self, row):
+        if row.get("evaluation") == 33:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return writerow(self, row)
+
+    monkeypatch.setattr(csv.DictWriter, "writerow", writing)
+
+
+def _read_only_checkpoints(monkeypatch, run_dir):
+    (run_dir / "checkpoints").chmod(0o555)  # the test gives the mode back
+
+
+@pytest.mark.parametrize(
+    "fail,needle,kept",
+    [
+        (_fail_checkpoint_35, "no space left on device writing {d}/checkpoints/35.orbax-checkpoint-tmp/d/", 30),
+        (_fail_digests_35, "permission denied writing {d}/checkpoints/35/state_files.sha256.json", 35),
+        (_fail_row_33, "no space left on device writing {d}/metrics.csv", 30),
+        pytest.param(_read_only_checkpoints, "permission denied writing {d}/checkpoints/35", 30, marks=pytest.mark.skipif(
+            os.geteuid() == 0, reason="root writes into a read-only directory: the monkeypatched cases stand for it")),
+    ],
+    ids=["checkpoint-disk-full", "digests-permission-denied", "metrics-disk-full", "read-only-checkpoints"],
+)
+def test_a_failed_write_ends_in_one_line_and_the_run_resumes_to_the_same_bytes(
+    fail, needle, kept, reliability_run, tmp_path, capsys, monkeypatch
+):
+    """A full disk or a permission denied, on a checkpoint, its digests or a metrics row: one line
+    saying what failed, that nothing committed is lost and how to go on, exit 74; resumed once
+    the disk has room, the run ends as the uninterrupted one."""
+    from rfqd_jax.train import EXIT_WRITE_ERROR, main
+
+    run_dir = tmp_path / "run"
+    shutil.copytree(reliability_run, run_dir)
+    for step in (35, 40):  # what a run stopped during evaluation 31 leaves
+        shutil.rmtree(run_dir / "checkpoints" / str(step))
+    log = run_dir / "metrics.csv"
+    log.write_bytes(b"".join(log.read_bytes().splitlines(keepends=True)[:31]))
+    (run_dir / "archive.npz").unlink()
+    fail(monkeypatch, run_dir)
+    try:
+        assert main(["--resume", str(run_dir)]) == EXIT_WRITE_ERROR
+    finally:
+        (run_dir / "checkpoints").chmod(0o755)
+        monkeypatch.undo()
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert needle.format(d=run_dir.absolute() if "checkpoints" in needle else run_dir) in err
+    assert f"nothing committed is lost (checkpoint {kept} and those before it are intact)" in err
+    assert err.strip().endswith(f"continue with --resume {run_dir}")
+    assert main(["--resume", str(run_dir)]) == 0
+    assert log.read_bytes() == (reliability_run / "metrics.csv").read_bytes()
+    _same_archives(run_dir, reliability_run)
