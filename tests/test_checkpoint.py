@@ -339,10 +339,10 @@ def test_a_damaged_regular_checkpoint_is_set_aside_and_saved_again(reliability_r
 
     run_dir = tmp_path / "run"
     shutil.copytree(reliability_run, run_dir)
-    # stopped after its last checkpoint and before its results: a resume restores, not "finished"
-    (run_dir / "archive.npz").unlink()
     last = run_dir / "checkpoints" / "40"
     for damage, aside in (("state", "40.damaged"), ("meta", "40.damaged.1")):
+        # stopped after its last checkpoint, before its results: a resume restores it (a finished one is only answered)
+        (run_dir / "archive.npz").unlink()
         if damage == "state":
             victim = max((p for p in (last / "state").rglob("*") if p.is_file()), key=lambda p: p.stat().st_size)
             data = bytearray(victim.read_bytes())
