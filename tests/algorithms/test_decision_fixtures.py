@@ -1,0 +1,137 @@
+"""The loop's recorded decisions (``tests/fixtures/decisions/``): every algorithm still takes them.
+
+The fixtures hold, per evaluation, what each algorithm executed and what came of it, recorded
+by ``python -m tests.fixtures.record_decisions`` (whose module runs these configs here too):
+seed 1 alone for 200 evaluations and seeds 0-3 in one batch for 100, MuJoCo C world,
+:data:`tests.helpers.TINY` in :data:`tests.helpers.SMALL_CIRCLE`.
+
+What must be equal, and why:
+
+* Vanilla-QD: every column of every log row, bit for bit, and the executed genotypes (no
+  model: nothing in it rounds differently from one run to the next).
+* The model-based algorithms: every decision (mode, executed genotype bit for bit, archive
+  status and cell, validity, reset, every counter) and every outcome of the world (end and
+  start poses, descriptor, fitness, archive summary) exactly. The genotypes are the archive's
+  and the random keys' arithmetic (random draws, Iso+LineDD offspring, archive entries); the
+  model only decides which one runs, so a run that decides the same executes the same bits,
+  and the C world, given the same genotypes from the same state, ends on the same pose bit for
+  bit: an end-pose tolerance would only hide a change of the world. Only the model's own
+  output, the logged ``disagreement``, may differ, by :data:`MODEL_FIELDS` (the tolerance of
+  ``tests/algorithms/test_replications.py``: batched Adam steps round differently in the last
+  bit and Adam's normalised steps carry it up). Measured on the recording machine: a second
+  recording in another process reproduces every column, ``disagreement`` included, with a
+  largest deviation of exactly 0.
+* A seed inside the batch of S = 4 takes the decisions it takes alone, over the first
+  :data:`AGREEMENT` evaluations: as far as today's batched runner keeps them (its module
+  docstring: equal until a decision lies within the training's rounding). Measured when
+  recording: seed 1's weights after its first training (4 epochs) are 6.9e-5 from its
+  unbatched training's at S = 4, 4.8e-7 at S = 1 and S = 2, and equal bit for bit at S = 4
+  whatever the other three seeds' data, so the batch size alone changes the rounding. Two
+  retrainings later the weights are 6.6e-3 apart and the candidate buffers part: DA-QD's
+  holds the same candidates in another order (they are sorted by predicted fitness) and its
+  uniform pick takes another one at evaluation 66; naive DA-QD's imagination and RF-QD's
+  buffer hold other candidates, executed from evaluation 81 and 89. Up to there the
+  predicted disagreement of the seed inside the batch is within 2.6e-3 relative of its own
+  alone.
+"""
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from tests.fixtures.record_decisions import (
+    ALGORITHMS,
+    BATCH_EVALUATIONS,
+    BATCH_SEEDS,
+    DEFAULT_DIR,
+    EVALUATIONS,
+    SEED,
+    load,
+    record_alone,
+    record_batch,
+    to_rows,
+)
+from tests.helpers import assert_row_matches
+
+MODEL_BASED = ("da_qd", "naive_da_qd", "rf_qd")
+MODEL_FIELDS = {"disagreement": {"rel_tol": 5e-3}}
+"""The model's prediction in the log rows, as in ``tests/algorithms/test_replications.py``."""
+AGREEMENT = {"vanilla_qd": BATCH_EVALUATIONS, "da_qd": 65, "naive_da_qd": 80, "rf_qd": 88}
+"""Leading evaluations over which seed :data:`SEED` inside the batch takes the decisions of its
+run alone in the fixtures (the module docstring says why the model-based runs part after)."""
+
+
+def _tolerances(algorithm: str) -> dict[str, dict[str, float]]:
+    return {} if algorithm == "vanilla_qd" else MODEL_FIELDS
+
+
+def _stored(algorithm: str) -> dict[str, dict[str, np.ndarray]]:
+    return load(DEFAULT_DIR / f"{algorithm}.npz")
+
+
+def _seed(batch: dict[str, np.ndarray], seed: int) -> dict[str, np.ndarray]:
+    """One seed's columns of a batch's (leading seed axis)."""
+    return {k: v[BATCH_SEEDS.index(seed)] for k, v in batch.items()}
+
+
+def _assert_same_run(
+    got: dict[str, np.ndarray], expected: dict[str, np.ndarray], tolerances: dict[str, Any], where: tuple,
+    evaluations: int | None = None,
+) -> None:
+    """The first ``evaluations`` (all) of two runs' columns agree: every log row field (those in
+    ``tolerances`` to it, the others exactly), the executed genotypes and the cells entered.
+    A failure names the first evaluation (1-based) that differs and the column."""
+    count = len(expected["evaluation"]) if evaluations is None else evaluations
+    rows, expected_rows = to_rows(got), to_rows(expected)
+    assert len(rows) >= count, (*where, len(rows), count)
+    for i in range(count):
+        assert rows[i].keys() == expected_rows[i].keys(), (*where, i + 1, "columns")
+        assert_row_matches(rows[i], expected_rows[i], tolerances, (*where, i + 1))
+        for key in ("genotype_hash", "cell"):
+            assert got[key][i] == expected[key][i], (*where, i + 1, key, got[key][i], expected[key][i])
+    if "genotype" in got and "genotype" in expected:
+        np.testing.assert_array_equal(got["genotype"][:count], expected["genotype"][:count])
+
+
+def test_the_fixtures_hold_every_algorithm_and_branch_and_agree_where_stated():
+    """Shapes as recorded; the runs exercise what a rewrite of the loop must keep (resets of the
+    baselines, RF-QD's recovery and fallbacks, refills and retrainings); the batch's seed equals
+    the run alone over :data:`AGREEMENT`."""
+    for algorithm in ALGORITHMS:
+        stored = _stored(algorithm)
+        alone, batch = stored["alone"], stored["batch"]
+        assert alone["mode"].shape == (EVALUATIONS,) and alone["genotype"].shape == (EVALUATIONS, 36)
+        assert batch["mode"].shape == (len(BATCH_SEEDS), BATCH_EVALUATIONS)
+        assert alone["evaluation"].tolist() == list(range(1, EVALUATIONS + 1))
+        inside = _seed(batch, SEED)
+        _assert_same_run(inside, alone, _tolerances(algorithm), (algorithm, "fixtures"), AGREEMENT[algorithm])
+        assert (alone["cell"] >= 0).tolist() == (alone["status"] != "not_added").tolist()
+    assert _stored("vanilla_qd")["alone"]["resets"][-1] > 0
+    assert _stored("da_qd")["alone"]["resets"][-1] > 0 and _stored("naive_da_qd")["alone"]["resets"][-1] == 0
+    rf = _stored("rf_qd")["alone"]
+    assert set(rf["mode"].tolist()) == {"random", "recovery", "candidate"}
+    assert rf["fallbacks"][-1] > 0 and rf["refills"][-1] > 0
+    for algorithm in MODEL_BASED:
+        assert _stored(algorithm)["alone"]["retrains"][-1] == 8
+
+
+def test_vanilla_qd_rows_equal_the_fixture_bit_for_bit():
+    _assert_same_run(record_alone("vanilla_qd"), _stored("vanilla_qd")["alone"], {}, ("vanilla_qd", "alone"))
+
+
+@pytest.mark.parametrize("algorithm", MODEL_BASED)
+def test_model_based_runs_take_the_recorded_decisions(algorithm):
+    _assert_same_run(record_alone(algorithm), _stored(algorithm)["alone"], MODEL_FIELDS, (algorithm, "alone"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
+def test_a_seed_inside_a_batch_of_four_takes_the_decisions_it_takes_alone(algorithm):
+    """Seed 1 among seeds 0-3 decides as the fixture of seed 1 alone over :data:`AGREEMENT`, and
+    every seed of the batch as the batch's fixture."""
+    batch, stored = record_batch(algorithm), _stored(algorithm)
+    tolerances = _tolerances(algorithm)
+    _assert_same_run(_seed(batch, SEED), stored["alone"], tolerances, (algorithm, "inside", SEED), AGREEMENT[algorithm])
+    for seed in BATCH_SEEDS:
+        _assert_same_run(_seed(batch, seed), _seed(stored["batch"], seed), tolerances, (algorithm, "batch", seed))
