@@ -2,7 +2,7 @@
 
 The fixtures hold, per evaluation, what each algorithm executed and what came of it, recorded
 by ``python -m tests.fixtures.record_decisions`` (whose module runs these configs here too):
-seed 1 alone for 200 evaluations and seeds 0-3 in one batch for 100, MuJoCo C world,
+seed 1 alone for 200 evaluations and seeds 0-3 in one batch for 58, MuJoCo C world,
 :data:`tests.helpers.TINY` in :data:`tests.helpers.SMALL_CIRCLE`.
 
 What must be equal, and why:
@@ -21,18 +21,23 @@ What must be equal, and why:
   bit and Adam's normalised steps carry it up). Measured on the recording machine: a second
   recording in another process reproduces every column, ``disagreement`` included, with a
   largest deviation of exactly 0.
-* A seed inside the batch of S = 4 takes the decisions it takes alone, over the first
-  :data:`AGREEMENT` evaluations: as far as today's batched runner keeps them (its module
-  docstring: equal until a decision lies within the training's rounding). Measured when
+* A seed inside the batch of S = 4 takes the decisions it takes alone. The batch runs
+  :data:`~tests.fixtures.record_decisions.BATCH_EVALUATIONS` = 58 evaluations, up to its third
+  training: later on, today's batched runner keeps a model-based seed's decisions only until
+  one lies within the training's rounding (its module docstring says so). Measured when
   recording: seed 1's weights after its first training (4 epochs) are 6.9e-5 from its
   unbatched training's at S = 4, 4.8e-7 at S = 1 and S = 2, and equal bit for bit at S = 4
-  whatever the other three seeds' data, so the batch size alone changes the rounding. Two
-  retrainings later the weights are 6.6e-3 apart and the candidate buffers part: DA-QD's
-  holds the same candidates in another order (they are sorted by predicted fitness) and its
-  uniform pick takes another one at evaluation 66; naive DA-QD's imagination and RF-QD's
-  buffer hold other candidates, executed from evaluation 81 and 89. Up to there the
-  predicted disagreement of the seed inside the batch is within 2.6e-3 relative of its own
-  alone.
+  whatever the other three seeds' data: the batch size alone changes the rounding, and Adam
+  carries it up (DA-QD: 3.4e-3 after the second training, 6.6e-3 after the third). After the
+  third or fourth training the candidate buffers part (DA-QD's holds the same candidates in
+  another order, sorted by predicted fitness; naive DA-QD's and RF-QD's other ones) and seed 1
+  inside the batch first executes another genotype than alone at evaluation 66 (DA-QD), 81
+  (naive DA-QD) and 89 (RF-QD); DA-QD's seeds 3 and 2 at 61 and 64. Over the 58 evaluations
+  every seed of every algorithm inside the batch agrees with its run alone, the disagreement
+  within 1.5e-3 relative.
+
+Time (2-core AMD EPYC, shared, 2026-12-22, ``pytest -n 0``, warm compilation cache): 91 s in
+all, the four batch tests (``slow``) 53 s of it, the four runs alone 33 s.
 """
 
 from typing import Any
@@ -57,9 +62,6 @@ from tests.helpers import assert_row_matches
 MODEL_BASED = ("da_qd", "naive_da_qd", "rf_qd")
 MODEL_FIELDS = {"disagreement": {"rel_tol": 5e-3}}
 """The model's prediction in the log rows, as in ``tests/algorithms/test_replications.py``."""
-AGREEMENT = {"vanilla_qd": BATCH_EVALUATIONS, "da_qd": 65, "naive_da_qd": 80, "rf_qd": 88}
-"""Leading evaluations over which seed :data:`SEED` inside the batch takes the decisions of its
-run alone in the fixtures (the module docstring says why the model-based runs part after)."""
 
 
 def _tolerances(algorithm: str) -> dict[str, dict[str, float]]:
@@ -96,8 +98,8 @@ def _assert_same_run(
 
 def test_the_fixtures_hold_every_algorithm_and_branch_and_agree_where_stated():
     """Shapes as recorded; the runs exercise what a rewrite of the loop must keep (resets of the
-    baselines, RF-QD's recovery and fallbacks, refills and retrainings); the batch's seed equals
-    the run alone over :data:`AGREEMENT`."""
+    baselines, RF-QD's recovery and fallbacks, refills and retrainings); seed 1 of the batch
+    equals seed 1 alone."""
     for algorithm in ALGORITHMS:
         stored = _stored(algorithm)
         alone, batch = stored["alone"], stored["batch"]
@@ -105,7 +107,7 @@ def test_the_fixtures_hold_every_algorithm_and_branch_and_agree_where_stated():
         assert batch["mode"].shape == (len(BATCH_SEEDS), BATCH_EVALUATIONS)
         assert alone["evaluation"].tolist() == list(range(1, EVALUATIONS + 1))
         inside = _seed(batch, SEED)
-        _assert_same_run(inside, alone, _tolerances(algorithm), (algorithm, "fixtures"), AGREEMENT[algorithm])
+        _assert_same_run(inside, alone, _tolerances(algorithm), (algorithm, "fixtures"), BATCH_EVALUATIONS)
         assert (alone["cell"] >= 0).tolist() == (alone["status"] != "not_added").tolist()
     assert _stored("vanilla_qd")["alone"]["resets"][-1] > 0
     assert _stored("da_qd")["alone"]["resets"][-1] > 0 and _stored("naive_da_qd")["alone"]["resets"][-1] == 0
@@ -128,10 +130,10 @@ def test_model_based_runs_take_the_recorded_decisions(algorithm):
 @pytest.mark.slow
 @pytest.mark.parametrize("algorithm", ALGORITHMS)
 def test_a_seed_inside_a_batch_of_four_takes_the_decisions_it_takes_alone(algorithm):
-    """Seed 1 among seeds 0-3 decides as the fixture of seed 1 alone over :data:`AGREEMENT`, and
-    every seed of the batch as the batch's fixture."""
+    """Seed 1 among seeds 0-3 decides as the fixture of seed 1 alone, and every seed of the
+    batch as the batch's fixture (recorded: each as its run alone)."""
     batch, stored = record_batch(algorithm), _stored(algorithm)
     tolerances = _tolerances(algorithm)
-    _assert_same_run(_seed(batch, SEED), stored["alone"], tolerances, (algorithm, "inside", SEED), AGREEMENT[algorithm])
+    _assert_same_run(_seed(batch, SEED), stored["alone"], tolerances, (algorithm, "inside", SEED), BATCH_EVALUATIONS)
     for seed in BATCH_SEEDS:
         _assert_same_run(_seed(batch, seed), _seed(stored["batch"], seed), tolerances, (algorithm, "batch", seed))
