@@ -3,7 +3,8 @@
 The fixtures hold, per evaluation, what each algorithm executed and what came of it, recorded
 by ``python -m tests.fixtures.record_decisions`` (whose module runs these configs here too):
 seed 1 alone for 200 evaluations and seeds 0-3 in one batch for 58, MuJoCo C world,
-:data:`tests.helpers.TINY` in :data:`tests.helpers.SMALL_CIRCLE`.
+:data:`tests.helpers.TINY` in :data:`tests.helpers.SMALL_CIRCLE`; and seed 0 of Vanilla-QD,
+DA-QD and RF-QD alone for 60 evaluations in :data:`tests.helpers.PINNED_ROOM`'s columns.
 
 What must be equal, and why:
 
@@ -37,7 +38,7 @@ What must be equal, and why:
   within 1.5e-3 relative.
 
 Time (2-core AMD EPYC, shared, 2026-12-22, ``pytest -n 0``, warm compilation cache): 91 s in
-all, the four batch tests (``slow``) 53 s of it, the four runs alone 33 s.
+all, the four batch tests (``slow``) 42 s of it, the four runs alone 28 s, the three rooms 16 s.
 """
 
 from typing import Any
@@ -51,10 +52,13 @@ from tests.fixtures.record_decisions import (
     BATCH_SEEDS,
     DEFAULT_DIR,
     EVALUATIONS,
+    ROOM_ALGORITHMS,
+    ROOM_EVALUATIONS,
     SEED,
     load,
     record_alone,
     record_batch,
+    record_room,
     to_rows,
 )
 from tests.helpers import assert_row_matches
@@ -88,10 +92,11 @@ def _assert_same_run(
     rows, expected_rows = to_rows(got), to_rows(expected)
     assert len(rows) >= count, (*where, len(rows), count)
     for i in range(count):
+        assert rows[i]["mode"] == expected_rows[i]["mode"], (*where, i + 1, "mode", rows[i]["mode"], expected_rows[i]["mode"])
+        for key in ("genotype_hash", "cell"):  # the decision first, then what came of it
+            assert got[key][i] == expected[key][i], (*where, i + 1, key, got[key][i], expected[key][i])
         assert rows[i].keys() == expected_rows[i].keys(), (*where, i + 1, "columns")
         assert_row_matches(rows[i], expected_rows[i], tolerances, (*where, i + 1))
-        for key in ("genotype_hash", "cell"):
-            assert got[key][i] == expected[key][i], (*where, i + 1, key, got[key][i], expected[key][i])
     if "genotype" in got and "genotype" in expected:
         np.testing.assert_array_equal(got["genotype"][:count], expected["genotype"][:count])
 
@@ -116,6 +121,12 @@ def test_the_fixtures_hold_every_algorithm_and_branch_and_agree_where_stated():
     assert rf["fallbacks"][-1] > 0 and rf["refills"][-1] > 0
     for algorithm in MODEL_BASED:
         assert _stored(algorithm)["alone"]["retrains"][-1] == 8
+    for algorithm in ROOM_ALGORITHMS:
+        room = _stored(algorithm)["room"]
+        assert room["mode"].shape == (ROOM_EVALUATIONS,)
+        assert room["collisions"][-1] > 0 and not room["valid"].all()
+    assert _stored("da_qd")["room"]["resets"][-1] > 0  # on collision
+    assert "escape" in _stored("rf_qd")["room"]["mode"].tolist()
 
 
 def test_vanilla_qd_rows_equal_the_fixture_bit_for_bit():
@@ -125,6 +136,12 @@ def test_vanilla_qd_rows_equal_the_fixture_bit_for_bit():
 @pytest.mark.parametrize("algorithm", MODEL_BASED)
 def test_model_based_runs_take_the_recorded_decisions(algorithm):
     _assert_same_run(record_alone(algorithm), _stored(algorithm)["alone"], MODEL_FIELDS, (algorithm, "alone"))
+
+
+@pytest.mark.parametrize("algorithm", ROOM_ALGORITHMS)
+def test_runs_in_a_room_take_the_recorded_decisions(algorithm):
+    """Collisions, invalid behaviours, escapes and resets on collision (Vanilla-QD's bit for bit)."""
+    _assert_same_run(record_room(algorithm), _stored(algorithm)["room"], _tolerances(algorithm), (algorithm, "room"))
 
 
 @pytest.mark.slow
