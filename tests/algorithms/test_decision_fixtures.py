@@ -89,13 +89,16 @@ def _assert_same_run(
     ``tolerances`` to it, the others exactly), the executed genotypes and the cells entered.
     A failure names the first evaluation (1-based) that differs and the column."""
     count = len(expected["evaluation"]) if evaluations is None else evaluations
+    missing = expected.keys() - got.keys() - {"genotype"}  # the genotypes themselves: kept for the run alone only
+    assert not missing, (*where, "columns no longer logged", sorted(missing))
+    # columns logged since the fixture was recorded are new outputs, not the decisions it pins
+    got = {k: v for k, v in got.items() if k in expected}
     rows, expected_rows = to_rows(got), to_rows(expected)
     assert len(rows) >= count, (*where, len(rows), count)
     for i in range(count):
         assert rows[i]["mode"] == expected_rows[i]["mode"], (*where, i + 1, "mode", rows[i]["mode"], expected_rows[i]["mode"])
         for key in ("genotype_hash", "cell"):  # the decision first, then what came of it
             assert got[key][i] == expected[key][i], (*where, i + 1, key, got[key][i], expected[key][i])
-        assert rows[i].keys() == expected_rows[i].keys(), (*where, i + 1, "columns")
         assert_row_matches(rows[i], expected_rows[i], tolerances, (*where, i + 1))
     if "genotype" in got and "genotype" in expected:
         np.testing.assert_array_equal(got["genotype"][:count], expected["genotype"][:count])
