@@ -1,8 +1,8 @@
 """The API reference: ``mkdocs build --strict`` passes, names the public API, and fails on a broken reference.
 
 mkdocstrings reads the sources with griffe (no import of jax or MuJoCo), so a build takes seconds.
-Links from a page to files outside docs/ are info-level for mkdocs (mkdocs.yml), so
-:func:`test_relative_links_of_the_docs_name_existing_files` checks them here instead.
+Links from a page to files outside docs/ are info-level for mkdocs (mkdocs.yml);
+``tests/test_docs_links.py`` checks that every relative link resolves.
 """
 
 import re
@@ -70,21 +70,3 @@ def test_strict_build_fails_on_a_missing_object_and_an_unresolved_cross_referenc
     proc = _build(tmp_path / "mkdocs.yml", tmp_path / "site")
     assert proc.returncode != 0
     assert "Could not collect 'rfqd_jax.qd.no_such_module'" in proc.stderr, proc.stderr
-
-
-_LINK = re.compile(r"\]\(([^)\s]+)(?:\s+\"[^\"]*\")?\)")
-
-
-def test_relative_links_of_the_docs_name_existing_files():
-    pages = sorted(DOCS.rglob("*.md"))
-    assert pages, DOCS
-    broken = []
-    for page in pages:
-        text = re.sub(r"```.*?```", "", page.read_text(), flags=re.S)  # code blocks hold no links
-        for target in _LINK.findall(text):
-            if re.match(r"[a-z][a-z0-9+.-]*:", target) or target.startswith("#"):
-                continue  # a URL, mailto: or an anchor on the page
-            path = target.split("#")[0]
-            if path and not (page.parent / path).exists():
-                broken.append(f"{page.relative_to(ROOT)}: {target}")
-    assert not broken, broken

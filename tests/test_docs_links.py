@@ -1,6 +1,7 @@
 """The documents point at things that exist: files, relative links, and the functions they name.
 
-README.md and every docs/*.md page are read as text (no jax import): each repository path they
+README.md, every page under docs/ (the API reference's included), the examples' README and the
+results and benchmark documents are read as text (no jax import): each repository path they
 quote in backticks, each relative markdown link, and each ``path.py::name`` reference must
 resolve in this checkout, so that a renamed module or function breaks the test, not the reader.
 """
@@ -11,7 +12,11 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-DOCUMENTS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+DOCUMENTS = [
+    ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md")), ROOT / "examples" / "README.md",
+    ROOT / "experiments" / "RESULTS.md", *sorted((ROOT / "experiments" / "notes").glob("*.md")),
+    ROOT / "benchmarks" / "README.md", ROOT / "benchmarks" / "NOTES.md",
+]
 TOP_DIRS = ("rfqd_jax/", "tests/", "experiments/", "benchmarks/", "assets/", "docs/", ".ci/")
 
 QUOTED = re.compile(r"`([^`\s]+)`")
@@ -36,7 +41,7 @@ def quoted_paths(text: str) -> list[str]:
 def relative_links(text: str) -> list[str]:
     """Targets of markdown links that are neither URLs nor in-page anchors, anchors stripped."""
     targets = []
-    for target in LINK.findall(text):
+    for target in LINK.findall(re.sub(r"```.*?```", "", text, flags=re.S)):  # code blocks hold no links
         if re.match(r"^[a-z]+:", target) or target.startswith("#"):
             continue
         targets.append(target.split("#", 1)[0])
