@@ -45,6 +45,11 @@ def arguments(
         help="run only these variants and write no tables (a sweep split over machines: the tables come "
         "from a later call without it, once every variant's runs are in --runs)",
     )
+    parser.add_argument(
+        "--by-variant", action="store_true",
+        help="queue the runs variant by variant (every seed of one, then the next; with --run-only in its "
+        "order) instead of seed by seed: a sweep stopped early has whole variants finished",
+    )
     parser.add_argument("--results", type=Path, default=RESULTS, help="where tables and figures go")
     parser.add_argument("overrides", nargs="*", help="KEY=VALUE applied to every run (e.g. a smaller model on a CPU)")
     if extra is not None:
@@ -175,7 +180,8 @@ def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namesp
     ``--batched``, in one process with the variant's other seeds (the same files either way).
     The pool takes the runs seed by seed (seed 0 of every variant, then seed 1, ...): with a
     cold compilation cache its workers then compile different variants' programs at once, not
-    the same ones twice, and a sweep stopped early has run about as many seeds of each variant.
+    the same ones twice, and a sweep stopped early has run about as many seeds of each variant;
+    ``--by-variant`` takes them variant by variant instead (the order of ``--run-only`` where given).
     """
     from rfqd_jax.run_log import read_seeds, seed_dir
 
@@ -207,8 +213,12 @@ def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namesp
 
     failed: list[str] = []
     with _worker_pool(args.jobs) as submit:
-        by_first_seed = sorted(jobs, key=lambda job: job[1][0])  # a stable sort: variants in order within a seed
-        submitted = {job: submit(*jobs[job]) for job in by_first_seed}
+        rank = {name: i for i, name in enumerate(args.run_only or variants)}
+        if getattr(args, "by_variant", False):
+            queue = sorted(jobs, key=lambda job: (rank[job[0]], job[1][0]))
+        else:
+            queue = sorted(jobs, key=lambda job: job[1][0])  # a stable sort: variants in order within a seed
+        submitted = {job: submit(*jobs[job]) for job in queue}
         for (name, job_seeds), fut in submitted.items():
             which = f"{name} seed{'s' if len(job_seeds) > 1 else ''} {', '.join(map(str, job_seeds))}"
             try:
