@@ -5,6 +5,9 @@ import sys
 import tarfile
 from pathlib import Path
 
+import numpy as np
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -131,3 +134,79 @@ def test_a_snapshot_taken_while_a_log_grows_is_kept(tmp_path):
     with tarfile.open(tarball) as tar:
         rows = tar.extractfile("rf_qd/seed0/metrics.csv").read().decode().splitlines()
     assert rows[0] == "evaluation,resets" and len(rows) > 200_000
+
+
+def _full_log(path: Path, rows: int) -> list[dict[str, str]]:
+    """A metrics log as a run writes it (a column no table reads, floats at full width); its rows."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    made = [{"evaluation": str(e), "mode": "candidate", "path": "0.1 0.2;0.3 0.4", "qd_score": repr(e / 3 + 1e-9),
+             "resets": str(e // 7), "reset": str(e % 7 == 0)} for e in range(1, rows + 1)]
+    path.write_text("evaluation,mode,path,qd_score,resets,reset\n" + "".join(",".join(r.values()) + "\n" for r in made))
+    return made
+
+
+def test_compact_packs_keep_every_nth_row_and_the_last_of_the_columns_read_and_count_as_finished(tmp_path):
+    """COMPACT_EVERY=10: the pack holds rows 10, 20, ... and the last (exact counters, the run's end), only
+    the columns the scripts read, the archive and config; unpacked, the run is finished at its budget and
+    the table scripts read the same final values as from the full log."""
+    runs, out, carried = tmp_path / "rooms_gpu", tmp_path / "out", tmp_path / "gpu_runs"
+    for d in (out, carried):
+        d.mkdir()
+    made = _full_log(runs / "rf_qd-0" / "seed0" / "metrics.csv", 25)
+    (runs / "rf_qd-0" / "seed0" / "archive.npz").write_bytes(b"npz")
+    (runs / "rf_qd-0" / "seed0" / "config.yaml").write_text("seed: 0\n")
+    _bash("COMPACT_EVERY=10 pack_runs", runs, out)
+    (tarball,) = out.glob("runs_rf_qd-0.tar.*")
+    assert _members(tarball) == {f"rf_qd-0/seed0/{n}" for n in ("metrics.csv", "archive.npz", "config.yaml")}
+    with tarfile.open(tarball) as tar:
+        lines = tar.extractfile("rf_qd-0/seed0/metrics.csv").read().decode().splitlines()
+    assert lines[0] == "evaluation,mode,qd_score,resets,reset"  # no path: no table reads it
+    assert [line.split(",")[0] for line in lines[1:]] == ["10", "20", "25"]
+    assert lines[-1] == f"25,candidate,{float(made[-1]['qd_score']):.7g},3,False"
+    tarball.rename(carried / tarball.name)
+    again = tmp_path / "later"
+    assert "carried, finished" in _bash(f"unpack_runs {carried} 25", again, out)
+    sys.path.insert(0, str(ROOT / "experiments"))
+    from common import finals
+
+    got = finals([again / "rf_qd-0" / "seed0"], ["qd_score", "resets"], 25)
+    np.testing.assert_allclose(got["qd_score"], [25 / 3], rtol=1e-6)
+    assert got["resets"].tolist() == [3.0]
+
+
+def test_a_compact_copy_of_a_log_being_written_leaves_out_its_half_row(tmp_path):
+    sys.path.insert(0, str(ROOT / "benchmarks" / "gpu"))
+    from compact_runs import compact_log
+
+    text = "evaluation,qd_score\n" + "".join(f"{e},{e}.5\n" for e in range(1, 13)) + "13,1"
+    assert compact_log(text, 5, ("qd_score",)).splitlines() == ["evaluation,qd_score", "5,5.5", "10,10.5", "12,12.5"]
+    assert compact_log("evaluation,qd_score\n", 5, ("qd_score",)) == "evaluation,qd_score\n"
+
+
+def test_by_variant_queues_every_seed_of_a_variant_before_the_next_in_run_only_order(tmp_path, monkeypatch):
+    """A GPU job resuming runs from checkpoints lists them first in --run-only: they go first, whole."""
+    import argparse
+    import concurrent.futures as futures
+    import contextlib
+
+    monkeypatch.syspath_prepend(str(ROOT / "experiments"))
+    import common
+
+    submitted = []
+
+    @contextlib.contextmanager
+    def recording_pool(jobs):
+        def submit(job, *args):
+            submitted.append(Path(args[-1]).relative_to(tmp_path / "table1_t"))
+            done = futures.Future()
+            done.set_result(None)
+            return done
+
+        yield submit
+
+    monkeypatch.setattr(common, "_worker_pool", recording_pool)
+    args = argparse.Namespace(run_only=["c", "a"], by_variant=True, seeds=2, runs=tmp_path, tag="_t", overrides=[],
+                              budget=10, batched=False, jobs=2, results=tmp_path / "results")
+    with pytest.raises(SystemExit):
+        common.run_grid(ROOT / "experiments" / "configs" / "table1.yaml", {"a": [], "b": [], "c": []}, args)
+    assert submitted == [Path("c", "seed0"), Path("c", "seed1"), Path("a", "seed0"), Path("a", "seed1")]

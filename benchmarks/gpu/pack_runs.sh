@@ -7,7 +7,11 @@
 # the runs finished. Checkpoints stay behind (too large to bring back). Each file is written
 # beside and then renamed, so a stop mid-pack leaves the last whole one; each pack appends every
 # run's evaluation count to $OUT/progress.txt (the pace of the runs side by side).
+# With COMPACT_EVERY=N the packs hold compact_runs.py's copies instead (every N-th row and the last
+# of the columns in COMPACT_COLUMNS, default compact_runs.py's; ~1 MB a variant): small enough to
+# commit, and unpack_runs takes them as it takes full logs.
 RUNS_DIR=${RUNS_DIR:-/tmp/runs/table1_gpu}
+PACK_HERE=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 # xz in 4 MiB blocks on every core, where this xz can: one pack of 10 runs took 34 s on one core
 # of the GPU machine (session 39), time that a call's end must leave it; 2.8x faster on 2 cores here
 if command -v xz >/dev/null; then
@@ -20,16 +24,22 @@ fi
 pack_runs() {
   [ -d "$RUNS_DIR" ] || return 0
   echo "$(date +%T) $(cd "$RUNS_DIR" && for log in */seed*/metrics.csv; do [ -e "$log" ] && echo -n "${log%/metrics.csv}=$(($(wc -l <"$log") - 1)) "; done)" >>"$OUT/progress.txt"
-  local dir variant
-  for dir in "$RUNS_DIR"/*/; do
+  local dir variant src=$RUNS_DIR
+  if [ -n "${COMPACT_EVERY:-}" ]; then
+    src=$(mktemp -d)
+    python3 "$PACK_HERE/compact_runs.py" "$RUNS_DIR" "$src" --every "$COMPACT_EVERY" ${COMPACT_COLUMNS:+--columns "$COMPACT_COLUMNS"} \
+      || { rm -rf "$src"; return 1; }
+  fi
+  for dir in "$src"/*/; do
     [ -d "$dir" ] || continue  # no variant yet: the pattern itself
     variant=$(basename "$dir")
     # the runs append to their logs meanwhile: tar then takes each log as far as it had read it and
     # exits 1 ("file changed as we read it"), which keeps the pack; 2 and above are failures
-    (cd "$RUNS_DIR" && find "$variant" \( -name metrics.csv -o -name config.yaml -o -name seeds.yaml -o -name archive.npz \) \
+    (cd "$src" && find "$variant" \( -name metrics.csv -o -name config.yaml -o -name seeds.yaml -o -name archive.npz \) \
       | tar c${pack}f "$OUT/runs_$variant.part" --warning=no-file-changed -T -
      [ $? -le 1 ] && mv "$OUT/runs_$variant.part" "$OUT/runs_$variant.tar.$ext")
   done
+  [ "$src" = "$RUNS_DIR" ] || rm -rf "$src"
 }
 
 # unpack_runs DIR BUDGET: the runs_<variant>.tar.* that an earlier call brought back, committed
