@@ -5,6 +5,7 @@ and naive DA-QD (never reset).
 
     python experiments/rooms.py
     python experiments/rooms.py --budget 300 --seeds 2 --tag _cpu300 model.hidden_sizes=[64,64] model.model_step=10
+    python experiments/rooms.py --columns 0,15 --algorithms rf_qd,da_qd ...   # a part of the figure's points
 
 Writes ``results/rooms{tag}.csv``, ``.md``, ``rooms_qd_scores{tag}.png`` (QD-score against the
 number of obstacles) and ``rooms_examples{tag}.png`` (seed-0 trajectories and archives).
@@ -12,6 +13,7 @@ number of obstacles) and ``rooms_examples{tag}.png`` (seed-0 trajectories and ar
 
 from __future__ import annotations
 
+import argparse
 import csv
 
 import matplotlib
@@ -20,7 +22,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from common import CONFIGS, arguments, finals, logged, mean_std, metrics, run_arena, run_grid, write_table  # noqa: E402
+from common import CONFIGS, add_subset, arguments, finals, logged, mean_std, metrics, run_arena, run_grid, write_table  # noqa: E402
 
 from rfqd_jax.plots import draw_trajectory  # noqa: E402
 
@@ -29,17 +31,23 @@ ALGORITHMS = {"rf_qd": "RF-QD", "da_qd": "DA-QD (collision resets)", "naive_da_q
 
 
 def main() -> None:
-    args = arguments(__doc__.split("\n\n")[0], default_budget=10_000)
-    variants = {f"{alg}-{n}": [f"loop.algorithm={alg}", f"arena.num_columns={n}"] for alg in ALGORITHMS for n in COLUMNS}
+    def subsets(parser: argparse.ArgumentParser) -> None:
+        add_subset(parser, "--algorithms", ALGORITHMS, "algorithm")
+        add_subset(parser, "--columns", [str(n) for n in COLUMNS], "number of columns")
+
+    args = arguments(__doc__.split("\n\n")[0], default_budget=10_000, extra=subsets)
+    algorithms = {alg: ALGORITHMS[alg] for alg in args.algorithms}
+    columns = sorted(int(n) for n in args.columns)
+    variants = {f"{alg}-{n}": [f"loop.algorithm={alg}", f"arena.num_columns={n}"] for alg in algorithms for n in columns}
     runs = run_grid(CONFIGS / "rooms.yaml", variants, args)
     lines = ["| algorithm | columns | QD-score | coverage (%) | collisions | resets |", "| --- | --- | --- | --- | --- | --- |"]
     fig, ax = plt.subplots(figsize=(6, 4))
     with open(args.results / f"rooms{args.tag}.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(["algorithm", "columns", "seed", "qd_score", "coverage", "collisions", "resets"])
-        for alg, label in ALGORITHMS.items():
+        for alg, label in algorithms.items():
             means, stds = [], []
-            for n in COLUMNS:
+            for n in columns:
                 dirs = runs[f"{alg}-{n}"]
                 qd, cov, col, res = finals(dirs, ("qd_score", "coverage", "collisions", "resets"), args.budget).values()
                 for s in range(len(dirs)):
@@ -48,8 +56,8 @@ def main() -> None:
                 means.append(qd.mean())
                 stds.append(qd.std())
             means, stds = np.array(means), np.array(stds)
-            ax.plot(COLUMNS, means, marker="o", label=label)
-            ax.fill_between(COLUMNS, means - stds, means + stds, alpha=0.2)
+            ax.plot(columns, means, marker="o", label=label)
+            ax.fill_between(columns, means - stds, means + stds, alpha=0.2)
     ax.set_xlabel("number of obstacles")
     ax.set_ylabel("QD-score")
     ax.legend()
@@ -58,11 +66,14 @@ def main() -> None:
     plt.close(fig)
     write_table(args, "rooms", lines)
 
-    fig, axes = plt.subplots(3, len(COLUMNS), figsize=(3 * len(COLUMNS), 9))
-    for j, n in enumerate(COLUMNS):
+    if "rf_qd" not in algorithms:
+        return  # the examples are RF-QD's path and archive beside DA-QD's
+    shown = [alg for alg in ("rf_qd", "da_qd") if alg in algorithms]
+    fig, axes = plt.subplots(1 + len(shown), len(columns), figsize=(3 * len(columns), 3 * (1 + len(shown))), squeeze=False)
+    for j, n in enumerate(columns):
         rf_dir = runs[f"rf_qd-{n}"][0]
         draw_trajectory(axes[0, j], metrics(rf_dir, args.budget), run_arena(rf_dir), f"{n} columns: RF-QD path")
-        for i, alg in ((1, "rf_qd"), (2, "da_qd")):
+        for i, alg in enumerate(shown, start=1):
             archive = np.load(runs[f"{alg}-{n}"][0] / "archive.npz")
             filled = np.isfinite(archive["fitnesses"])
             axes[i, j].scatter(*archive["descriptors"][filled].T, c=archive["fitnesses"][filled], s=4, vmin=-np.pi, vmax=0)
