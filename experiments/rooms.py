@@ -58,8 +58,8 @@ def main() -> None:
             means, stds = np.array(means), np.array(stds)
             ax.plot(columns, means, marker="o", label=label)
             ax.fill_between(columns, means - stds, means + stds, alpha=0.2)
-    ax.set_xlabel("number of obstacles")
-    ax.set_ylabel("QD-score")
+    ax.set_xlabel("number of obstacles (columns in the room)")
+    ax.set_ylabel("QD-score (rad: sum of fitness + π over cells)")
     ax.legend()
     fig.tight_layout()
     fig.savefig(args.results / f"rooms_qd_scores{args.tag}.png", dpi=120)
@@ -69,21 +69,26 @@ def main() -> None:
     if "rf_qd" not in algorithms:
         return  # the examples are RF-QD's path and archive beside DA-QD's
     shown = [alg for alg in ("rf_qd", "da_qd") if alg in algorithms]
-    fig, axes = plt.subplots(1 + len(shown), len(columns), figsize=(3 * len(columns), 3 * (1 + len(shown))), squeeze=False)
+    fig, axes = plt.subplots(1 + len(shown), len(columns), figsize=(3.6 * len(columns) + 1, 3.4 * (1 + len(shown))), squeeze=False)
     for j, n in enumerate(columns):
         rf_dir = runs[f"rf_qd-{n}"][0]
         draw_trajectory(axes[0, j], metrics(rf_dir, args.budget), run_arena(rf_dir), f"{n} columns: RF-QD path")
+        axes[0, j].set_xlabel("x (m)")
+        axes[0, j].set_ylabel("y (m)")
         for i, alg in enumerate(shown, start=1):
             archive = np.load(runs[f"{alg}-{n}"][0] / "archive.npz")
             filled = np.isfinite(archive["fitnesses"])
-            axes[i, j].scatter(*archive["descriptors"][filled].T, c=archive["fitnesses"][filled], s=4, vmin=-np.pi, vmax=0)
+            cells = axes[i, j].scatter(*archive["descriptors"][filled].T, c=archive["fitnesses"][filled], s=4, vmin=-np.pi, vmax=0)
             axes[i, j].set_xlim(-1.5, 1.5)
             axes[i, j].set_ylim(-1.5, 1.5)
             axes[i, j].set_aspect("equal")
+            axes[i, j].set_xlabel("descriptor: end x (m)", fontsize=8)
+            axes[i, j].set_ylabel("descriptor: end y (m)", fontsize=8)
             # archive.npz is the run's last; a run reused from a larger budget has gone further
             end = logged(runs[f"{alg}-{n}"][0])
-            axes[i, j].set_title(f"{ALGORITHMS[alg]} archive" + (f" (evaluation {end})" if end != args.budget else ""))
+            axes[i, j].set_title(f"{ALGORITHMS[alg]} archive" + (f" (evaluation {end})" if end != args.budget else ""), fontsize=9)
     fig.tight_layout()
+    fig.colorbar(cells, ax=axes[1:, :].ravel().tolist(), shrink=0.6, label="fitness (rad)")
     fig.savefig(args.results / f"rooms_examples{args.tag}.png", dpi=100)
     plt.close(fig)
 
