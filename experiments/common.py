@@ -101,10 +101,10 @@ def _run_batch(config_path: str, overrides: list[str], variant_dir: str, seeds: 
     """The seeds of one variant as batched replications in ``variant_dir`` (resumed if started)."""
     from rfqd_jax.checkpoint import has_checkpoint
     from rfqd_jax.config import load_config
-    from rfqd_jax.train import run_batched
+    from rfqd_jax.train import run
 
     config = load_config(config_path, overrides + [f"loop.run_dir={variant_dir}"])
-    run_batched(config, seeds, progress=False, resume=has_checkpoint(Path(variant_dir)))
+    run(config, seeds, progress=False, resume=has_checkpoint(Path(variant_dir)))
     return variant_dir
 
 

@@ -1,12 +1,12 @@
 """Atomic, verified checkpoints of a whole run with orbax's CheckpointManager.
 
-A checkpoint at evaluation ``n`` holds the device state (:class:`LoopArrays`: archive,
-candidate buffer, model and optimiser, the filled slots of the replay buffer (the rest are
-empty by construction and restored as such); the RNG key as ``key_data``), the
-world's simulator state, and a JSON of the Python side (counters, the resolved config, a
-SHA-256 of every array and one of the JSON side). A batched run (:class:`BatchedRunner`)
-saves the same with a leading seed axis on every array, one counters mapping per seed and
-its seeds. Orbax writes to a temporary directory and renames it when complete, so a run
+A checkpoint at evaluation ``n`` holds the runner's run state
+(:class:`~rfqd_jax.algorithms.run_state.RunState` with its leading seed axis: archive,
+candidate buffer, model and optimiser, counters, the filled slots of the replay buffer (the
+rest are empty by construction and restored as such); the RNG keys as ``key_data``), the
+worlds' simulator state, and a JSON side (the resolved config, the seeds, a SHA-256 of every
+array and one of the JSON side). What may differ between the checkpoint and the resuming
+config is :mod:`rfqd_jax.resume_rules`'. Orbax writes to a temporary directory and renames it when complete, so a run
 killed mid-save leaves only complete checkpoints; then the SHA-256 of every array file is
 written beside them (a checkpoint killed before they were written is verified by its array
 digest on restore, and they are written then). On restore the file digests are checked before
@@ -27,22 +27,20 @@ import re
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import jax
 import numpy as np
 import orbax.checkpoint as ocp
 
-from rfqd_jax.algorithms.counters import Counters
-from rfqd_jax.algorithms.loop import LoopArrays, Runner
-from rfqd_jax.algorithms.replications import BatchedRunner
+from rfqd_jax.algorithms.run_state import RunState
 from rfqd_jax.atomic import os_error_in, write_atomic
-from rfqd_jax.config import Config, ConfigError, config_from_dict, config_to_dict
+from rfqd_jax.config import config_to_dict
 from rfqd_jax.model.replay_buffer import ReplayBuffer, init_buffer
+from rfqd_jax.resume_rules import CheckpointError, check_belongs, check_shapes
 
-
-class CheckpointError(RuntimeError):
-    """No usable checkpoint, or one that does not belong to this config."""
+if TYPE_CHECKING:
+    from rfqd_jax.algorithms.runner import Runner
 
 
 class NoIntactCheckpoint(CheckpointError):
@@ -71,12 +69,11 @@ def filled_rows(buffer: ReplayBuffer) -> int:
     return int(min(max(int(np.max(np.asarray(buffer.count))), 1), capacity))
 
 
-def _to_saveable(arrays: LoopArrays, world_state: dict[str, Any], rows: int) -> dict[str, Any]:
-    """Host arrays to save: the replay buffer cut to its first ``rows`` slots (its capacity axis)."""
-    axis = arrays.buffer.valid.ndim - 1  # 0, or 1 behind a seed axis
-    cut = {f: getattr(arrays.buffer, f)[(slice(None),) * axis + (slice(0, rows),)] for f in _RING_FIELDS}
-    leaves = arrays.replace(key=jax.random.key_data(arrays.key), buffer=arrays.buffer.replace(**cut))
-    return {"arrays": jax.tree_util.tree_map(np.asarray, leaves), "world": jax.tree_util.tree_map(np.asarray, world_state)}
+def _to_saveable(state: RunState, world_state: dict[str, Any], rows: int) -> dict[str, Any]:
+    """Host arrays to save: the replay buffers cut to their first ``rows`` slots (the capacity axis, behind the seed axis)."""
+    cut = {f: getattr(state.buffer, f)[:, :rows] for f in _RING_FIELDS}
+    leaves = state.replace(key=jax.random.key_data(state.key), buffer=state.buffer.replace(**cut))
+    return {"state": jax.tree_util.tree_map(np.asarray, leaves), "world": jax.tree_util.tree_map(np.asarray, world_state)}
 
 
 def _refill(saved: ReplayBuffer, like: ReplayBuffer, model_step: int) -> ReplayBuffer:
@@ -110,16 +107,9 @@ class Restored:
     skipped: list[int]
 
 
-AnyRunner = Runner | BatchedRunner
-"""A sequential run or batched replications (S seeds, one checkpoint for all)."""
-
-
-def _python_state(runner: AnyRunner) -> dict[str, Any]:
-    """The JSON side: the config, the counters (one mapping per seed for a batched run), the seeds."""
-    state: dict[str, Any] = {"config": config_to_dict(runner.config)}
-    if isinstance(runner, BatchedRunner):
-        return {**state, "counters": [c.as_dict() for c in runner.counters], "seeds": runner.seeds}
-    return {**state, "counters": runner.counters.as_dict()}
+def _python_state(runner: Runner) -> dict[str, Any]:
+    """The JSON side: the config and the seeds (the counters are arrays of the run state)."""
+    return {"config": config_to_dict(runner.config), "seeds": runner.seeds}
 
 
 def _json_digest(state: dict[str, Any]) -> str:
@@ -184,7 +174,7 @@ class _Damaged(Exception):
 
 
 class RunCheckpoints:
-    """Keep-last-N checkpoints of one run directory (a sequential run or batched replications)."""
+    """Keep-last-N checkpoints of one run directory (all the runner's seeds in each)."""
 
     def __init__(self, run_dir: Path, keep: int) -> None:
         options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True, enable_async_checkpointing=False)
@@ -195,7 +185,7 @@ class RunCheckpoints:
         """Evaluations at which complete checkpoints exist, oldest first."""
         return sorted(self._manager.all_steps())
 
-    def save(self, runner: AnyRunner) -> None:
+    def save(self, runner: Runner) -> None:
         """Checkpoint ``runner`` at its current evaluation (blocking until written).
 
         Raises:
@@ -212,9 +202,9 @@ class RunCheckpoints:
             where = failed.filename or str(self._root / str(runner.evaluation))
             raise CheckpointWriteError(failed.errno, failed.strerror or str(failed), where) from err
 
-    def _save(self, runner: AnyRunner) -> None:
-        rows = filled_rows(runner.arrays.buffer)
-        tree = _to_saveable(runner.arrays, runner.world.get_state(), rows)
+    def _save(self, runner: Runner) -> None:
+        rows = filled_rows(runner.state.buffer)
+        tree = _to_saveable(runner.state, runner.world.get_state(), rows)
         python = {**_python_state(runner), "buffer_rows": rows}
         meta = {**python, "digest": _digest(tree), "python_digest": _json_digest(python)}
         args = ocp.args.Composite(state=ocp.args.StandardSave(tree), meta=ocp.args.JsonSave(meta))
@@ -240,15 +230,15 @@ class RunCheckpoints:
         self._manager.reload()
         return target
 
-    def restore(self, runner: AnyRunner, allow_config_change: bool = False) -> Restored:
+    def restore(self, runner: Runner, allow_config_change: bool = False) -> Restored:
         """Load the newest intact checkpoint into ``runner``.
 
         Raises:
             CheckpointError: no checkpoint, every checkpoint damaged, a checkpoint of other
-                seeds (or of a batched run into a sequential one and back), or the
-                checkpoint's config differs from ``runner.config`` (unless ``allow_config_change``;
-                the :data:`BOOKKEEPING` keys of ``loop`` may differ), or the checkpoint is past
-                ``runner.config.loop.budget``.
+                seeds or of an earlier version's run state, or the checkpoint's config differs
+                from ``runner.config`` (unless ``allow_config_change``; the
+                :data:`~rfqd_jax.resume_rules.BOOKKEEPING` keys of ``loop`` may differ), or the
+                checkpoint is past ``runner.config.loop.budget``.
         """
         skipped: list[int] = []
         for step in reversed(self.steps()):
@@ -263,23 +253,19 @@ class RunCheckpoints:
                     f"the run has made {step} evaluations, more than loop.budget={runner.config.loop.budget}: "
                     "a budget can be raised on resume, not lowered"
                 )
-            arrays = tree["arrays"]
-            buffer = _refill(arrays.buffer, runner.arrays.buffer, runner.config.model.model_step)
-            arrays = jax.tree_util.tree_map(jax.numpy.asarray, arrays.replace(buffer=buffer)).replace(
-                key=jax.random.wrap_key_data(jax.numpy.asarray(arrays.key))
+            state = tree["state"]
+            buffer = _refill(state.buffer, runner.state.buffer, runner.config.model.model_step)
+            state = jax.tree_util.tree_map(jax.numpy.asarray, state.replace(buffer=buffer)).replace(
+                key=jax.random.wrap_key_data(jax.numpy.asarray(state.key))
             )
             for damaged in skipped:
                 print(f"damaged checkpoint {damaged} moved to {self._set_aside(damaged)} (kept for inspection)")
             runner.world.set_state(tree["world"])
-            runner.arrays = runner.place(arrays)
-            if isinstance(runner, BatchedRunner):
-                runner.counters = [Counters(**c) for c in python["counters"]]
-            else:
-                runner.counters = Counters(**python["counters"])
+            runner.restored(state)
             return Restored(evaluation=step, skipped=skipped)
         raise NoIntactCheckpoint("no intact checkpoint to resume from" + (f" (damaged: {skipped})" if skipped else ""))
 
-    def _load(self, step: int, runner: AnyRunner, allow_config_change: bool) -> tuple[dict[str, Any], dict[str, Any]]:
+    def _load(self, step: int, runner: Runner, allow_config_change: bool) -> tuple[dict[str, Any], dict[str, Any]]:
         """The verified JSON side and arrays of checkpoint ``step`` (the replay buffer as saved, cut).
 
         Raises:
@@ -294,7 +280,12 @@ class RunCheckpoints:
         # Checkpoints written before python_digest existed carry only the array digest.
         if meta.get("python_digest", _json_digest(python)) != _json_digest(python):
             raise _Damaged("digest mismatch")
-        changed = _check_belongs(python, runner, allow_config_change)
+        if "counters" in python:  # counters kept in the JSON side: the run state before they were arrays
+            raise CheckpointError(
+                f"checkpoint {step} was written by rfqd_jax 0.1, whose checkpoints keep the counters apart "
+                "from the run state: resume it with that version (pip install 'rfqd_jax<0.2'), or start the run again"
+            )
+        changed = check_belongs(python, runner, allow_config_change)
         # Damaged array files are caught here, before orbax reads them: a failed orbax read
         # leaves tensorstore callbacks that print tracebacks at exit. (A checkpoint killed
         # before its file digests were written relies on the array digest below.)
@@ -306,8 +297,8 @@ class RunCheckpoints:
                 raise _Damaged("file digests unreadable") from err
             if _file_digests(self._root / str(step)) != expected:
                 raise _Damaged("file digest mismatch")
-        rows = python.get("buffer_rows", runner.arrays.buffer.valid.shape[-1])  # older checkpoints: every slot
-        template = _to_saveable(runner.arrays, runner.world.get_state(), rows)
+        rows = python.get("buffer_rows", runner.state.buffer.valid.shape[-1])
+        template = _to_saveable(runner.state, runner.world.get_state(), rows)
         try:
             tree = self._manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(template)))["state"]
         except Exception as err:
@@ -319,111 +310,7 @@ class RunCheckpoints:
             raise _Damaged(type(err).__name__) from err
         if _digest(tree) != meta.get("digest"):
             raise _Damaged("digest mismatch")
-        _check_shapes(step, tree, template, python, runner, changed)
+        check_shapes(step, tree, template, python, runner, changed)
         if not listed.exists():  # killed between orbax's commit and the digests: intact, now listed
             self._write_file_digests(step)
         return python, tree
-
-
-def _check_belongs(python: dict[str, Any], runner: AnyRunner, allow_config_change: bool) -> list[str]:
-    """Raise :class:`CheckpointError` if the checkpoint is of other seeds or another config;
-    return the config keys that changed (empty, or allowed by ``allow_config_change``)."""
-    batched = isinstance(runner, BatchedRunner)
-    if batched and python.get("seeds") != runner.seeds:
-        found = python.get("seeds", "of a single-seed run")
-        raise CheckpointError(f"the checkpoint holds seeds {found}, not {runner.seeds}")
-    if not batched and "seeds" in python:
-        raise CheckpointError(f"the checkpoint holds batched replications of seeds {python['seeds']}")
-    changed = _config_changes(python, runner)
-    if changed and not allow_config_change:
-        raise CheckpointError(
-            f"the run was started with a different config (changed: {', '.join(changed)}); "
-            "pass --allow-config-change to resume anyway"
-        )
-    return changed
-
-
-def _config_changes(python: dict[str, Any], runner: AnyRunner) -> list[str]:
-    """The dotted keys, sorted, whose checkpointed value differs from ``runner.config`` (bookkeeping and ``parallel`` aside)."""
-    return sorted(_diff(_what_it_computes(_with_defaults(python["config"])), _what_it_computes(_as_saved(runner.config))))
-
-
-def _check_shapes(
-    step: int, tree: dict[str, Any], template: dict[str, Any], python: dict[str, Any], runner: AnyRunner, changed: list[str]
-) -> None:
-    """Raise :class:`CheckpointError` if checkpoint ``step`` cannot continue in ``runner``'s arrays.
-
-    Orbax restores the shapes it saved whatever the template, so a resume with
-    ``--allow-config-change`` and a key that sizes the run state (``model.hidden_sizes``,
-    ``imagination.batch_size``, ...) would go on with the old arrays under the new config.
-    ``model.replay_capacity`` may change while the ring has not wrapped and its transitions
-    fit the new capacity: their slots are then the same in both. ``changed``: the config keys
-    that differ from the checkpoint's (:func:`_check_belongs`), named in the message.
-    """
-    because = f" (config changed: {', '.join(changed)})" if changed else ""
-    saved_leaves = jax.tree_util.tree_flatten_with_path(tree)[0]
-    for (path, saved), wanted in zip(saved_leaves, jax.tree_util.tree_leaves(template), strict=True):
-        if np.shape(saved) != np.shape(wanted):
-            raise CheckpointError(
-                f"checkpoint {step} holds {jax.tree_util.keystr(path)} of shape {np.shape(saved)}, this config's run "
-                f"state {np.shape(wanted)}{because}: a key that sizes the run state cannot change on resume"
-            )
-    count = int(np.max(np.asarray(tree["arrays"].buffer.count)))
-    before = python["config"].get("model", {}).get("replay_capacity", runner.config.model.replay_capacity)
-    now = runner.config.model.replay_capacity
-    if now != before and count > min(before, now):
-        raise CheckpointError(
-            f"checkpoint {step} holds {count} transitions in a ring of {before}: model.replay_capacity "
-            f"cannot become {now} (it may change only while the ring holds fewer transitions than either capacity)"
-        )
-
-
-BOOKKEEPING = ("budget", "log_every", "checkpoint_every", "keep_checkpoints", "run_dir")
-"""``loop`` keys that decide when a run stops, logs and saves, and where, never what it computes:
-a resume may change them (``loop.budget=20000`` extends a finished run exactly as a run begun
-with that budget would have gone on)."""
-
-
-BEHAVIOUR_BEFORE = {("loop", "fall_reset_after"): 0}
-"""Keys whose default is not the behaviour before they existed, with the value that is: a run
-begun before ``loop.fall_reset_after`` never reset a fallen robot, so resuming it with the
-default is a config change (``loop.fall_reset_after=0`` resumes it exactly)."""
-
-
-def _with_defaults(saved: dict[str, Any]) -> dict[str, Any]:
-    """A checkpoint's config with the keys added since it was written at the behaviour before them.
-
-    Mostly a new key's default is that behaviour (e.g. ``selection.refill_on_fallback``), so a
-    run begun before the key existed resumes; :data:`BEHAVIOUR_BEFORE` names the others. A
-    saved config that no longer validates (a key since removed) is compared as it is, and the
-    difference is reported.
-    """
-    saved = {section: dict(keys) if isinstance(keys, dict) else keys for section, keys in saved.items()}
-    for (section, key), before in BEHAVIOUR_BEFORE.items():
-        if isinstance(saved.get(section), dict):
-            saved[section].setdefault(key, before)
-    try:
-        return _as_saved(config_from_dict(saved))
-    except ConfigError:
-        return saved
-
-
-def _as_saved(config: Config) -> dict[str, Any]:
-    """``config`` as a checkpoint holds it: the JSON round trip of its mapping (lists, not tuples)."""
-    return json.loads(json.dumps(config_to_dict(config)))
-
-
-def _what_it_computes(config: dict[str, Any]) -> dict[str, Any]:
-    """A config mapping without ``parallel`` (a run may resume on other devices) and bookkeeping."""
-    out = {k: v for k, v in config.items() if k != "parallel"}
-    out["loop"] = {k: v for k, v in out.get("loop", {}).items() if k not in BOOKKEEPING}
-    return out
-
-
-def _diff(a: Any, b: Any, prefix: str = "") -> list[str]:
-    if isinstance(a, dict) and isinstance(b, dict):
-        out: list[str] = []
-        for key in sorted(set(a) | set(b)):
-            out += _diff(a.get(key), b.get(key), f"{prefix}.{key}" if prefix else key)
-        return out
-    return [] if a == b else [prefix]

@@ -7,7 +7,7 @@ import pytest
 
 from rfqd_jax.config import load_config
 from rfqd_jax.run_log import read_metrics, truncate_metrics
-from rfqd_jax.train import run, run_batched
+from rfqd_jax.train import run
 from tests.helpers import TINY
 
 NEW_COLUMN = "fallback_refills"  # a counter added after runs had been logged without it
@@ -32,7 +32,7 @@ def test_a_run_resumed_over_an_older_log_goes_on_in_its_columns(tmp_path: Path, 
         config = load_config(overrides=TINY + ["loop.algorithm=vanilla_qd", f"loop.budget={budget}", f"loop.run_dir={tmp_path / name}"])
         if seeds is None:
             return [run(config, progress=False, resume=resume)]
-        run_dir = run_batched(config, seeds, progress=False, resume=resume)
+        run_dir = run(config, seeds, progress=False, resume=resume)
         return [run_dir / f"seed{s}" for s in seeds]
 
     reference = go("reference", 10)

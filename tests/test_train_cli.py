@@ -126,7 +126,7 @@ def test_a_run_puts_the_callers_signal_handlers_back(tmp_path, seeds):
     """Inside ``run`` SIGINT/SIGTERM only ask it to stop; once it returns the caller's handlers are
     back (a pool worker's next job, or Ctrl-C in an interactive interpreter, would otherwise find them swallowed)."""
     from rfqd_jax.config import load_config
-    from rfqd_jax.train import run, run_batched
+    from rfqd_jax.train import run
 
     def callers(signum, frame):
         raise AssertionError("no signal was sent")
@@ -137,7 +137,7 @@ def test_a_run_puts_the_callers_signal_handlers_back(tmp_path, seeds):
         if seeds is None:
             run(config, progress=False)
         else:
-            run_batched(config, seeds, progress=False)
+            run(config, seeds, progress=False)
         assert signal.getsignal(signal.SIGINT) is callers and signal.getsignal(signal.SIGTERM) is callers
     finally:
         for sig, handler in before.items():

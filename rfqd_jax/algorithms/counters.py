@@ -1,14 +1,24 @@
-"""Per-run counters, logged after every real evaluation and saved in checkpoints."""
+"""Per-run counters: the paper's safety metrics and the loop's bookkeeping, as int32 arrays of the run state.
+
+They live in the run state (:class:`~rfqd_jax.algorithms.run_state.RunState`), are updated by
+the jitted step and saved with it in checkpoints; the log row of every evaluation carries them.
+"""
 
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from typing import Any
+
+import flax.struct
+import jax.numpy as jnp
+import numpy as np
+
+from rfqd_jax.types import Array
 
 
-@dataclass
+@flax.struct.dataclass
 class Counters:
-    """Running totals of one run (the paper's safety metrics and the loop's bookkeeping).
+    """Running totals of one run, each a () int32 array (a leading seed axis in a runner's state).
 
     Attributes:
         evaluations: behaviours executed in the world (recovery ones included).
@@ -33,25 +43,43 @@ class Counters:
         fall_resets: resets of a robot that fell ``loop.fall_reset_after`` times in a row.
     """
 
-    evaluations: int = 0
-    resets: int = 0
-    steps_outside: int = 0
-    recovery_steps: int = 0
-    collisions: int = 0
-    fallbacks: int = 0
-    discarded_nan: int = 0
-    invalid: int = 0
-    added_new: int = 0
-    added_improved: int = 0
-    retrains: int = 0
-    refills: int = 0
-    imagined_generations: int = 0
-    empty_imagination: int = 0
-    fallback_refills: int = 0
-    falls: int = 0
-    falls_in_a_row: int = 0
-    fall_resets: int = 0
+    evaluations: Array
+    resets: Array
+    steps_outside: Array
+    recovery_steps: Array
+    collisions: Array
+    fallbacks: Array
+    discarded_nan: Array
+    invalid: Array
+    added_new: Array
+    added_improved: Array
+    retrains: Array
+    refills: Array
+    imagined_generations: Array
+    empty_imagination: Array
+    fallback_refills: Array
+    falls: Array
+    falls_in_a_row: Array
+    fall_resets: Array
 
-    def as_dict(self) -> dict[str, int]:
-        """Plain mapping for logs and JSON."""
-        return dataclasses.asdict(self)
+    @classmethod
+    def zeros(cls) -> Counters:
+        """Every counter at 0."""
+        return cls(**{f.name: jnp.zeros((), jnp.int32) for f in dataclasses.fields(cls)})
+
+    def add(self, **increments: Array) -> Counters:
+        """The counters with ``increments`` (name -> () int or bool array) added."""
+        return self.replace(**{k: getattr(self, k) + jnp.asarray(v, jnp.int32) for k, v in increments.items()})
+
+
+COUNTER_NAMES: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Counters))
+"""The counters' names in log-row order."""
+
+
+def as_dict(counters: Counters | dict[str, Any], seed: int | None = None) -> dict[str, int]:
+    """Plain ints of one run's counters (host copy), for log rows and JSON.
+
+    ``seed``: the index of the run on a leading seed axis (None: the counters have none).
+    """
+    values = counters if isinstance(counters, dict) else {k: getattr(counters, k) for k in COUNTER_NAMES}
+    return {k: int(np.asarray(values[k]) if seed is None else np.asarray(values[k])[seed]) for k in COUNTER_NAMES}
