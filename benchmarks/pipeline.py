@@ -3,12 +3,12 @@
     python benchmarks/pipeline.py --budget 300 --out benchmarks/results/pipeline_cpu.json model.hidden_sizes=[64,64] model.model_step=10
     python benchmarks/pipeline.py --config experiments/configs/table1.yaml --budget 10000 --out benchmarks/results/pipeline_gpu.json
 
-The run is a normal :class:`rfqd_jax.algorithms.loop.Runner`; the timers wrap its world,
-its refill (QD in imagination), its retraining and the selection policy, each timed to
-completion (``block_until_ready``). The bookkeeping around them is split too: the step's
-keys, the robot's pose, the selection's inputs (distance to the unsafe set, collision and
-"any candidate?" flags) and the record of the outcome (archive, replay buffer, the row's
-values); "rest" is what is left (Python, counters, host reads). Compilation falls in the
+The run is a normal :class:`rfqd_jax.algorithms.runner.Runner` of one seed; the timers wrap
+its world, its refill (QD in imagination), its retraining and its choice (the selection
+policy), each timed to completion (``block_until_ready``). The bookkeeping around them is
+split too: the step's keys, the robot's pose, the plan (distance to the unsafe set, collision
+and "refill?" flags) and the record of the outcome (archive, replay buffer, counters, the
+row's values); "rest" is what is left (Python, host reads, the rows). Compilation falls in the
 first calls; it is reported apart by also timing a second, warm window of the same run.
 """
 
@@ -23,8 +23,9 @@ from collections import defaultdict
 
 import jax
 
-from rfqd_jax.algorithms import loop
-from rfqd_jax.algorithms.loop import Runner
+from rfqd_jax.algorithms import runner as runner_module
+from rfqd_jax.algorithms.counters import as_dict
+from rfqd_jax.algorithms.runner import Runner
 from rfqd_jax.config import load_config
 
 
@@ -65,14 +66,13 @@ def main() -> None:
     runner = Runner(config)
     totals: dict[str, float] = defaultdict(float)
     runner.world.execute = _timed(totals, "world", runner.world.execute)
-    runner._refill = _timed(totals, "imagination", runner._refill, lambda: runner.arrays)
-    runner._retrain = _timed(totals, "training", runner._retrain, lambda: runner.arrays)
-    loop.choose = _timed(totals, "selection", loop.choose)
-    runner._keys = _timed(totals, "keys", runner._keys)
-    world_type = type(runner.world)
-    world_type.pose = property(_timed(totals, "pose", world_type.pose.fget))
-    loop._selection_inputs = _timed(totals, "inputs", loop._selection_inputs)
-    loop._record = _timed(totals, "record", loop._record)
+    runner._refill = _timed(totals, "imagination", runner._refill, lambda: runner.state)
+    runner._retrain = _timed(totals, "training", runner._retrain, lambda: runner.state)
+    runner_module.seed_choose = _timed(totals, "selection", runner_module.seed_choose)
+    runner_module.seed_step_keys = _timed(totals, "keys", runner_module.seed_step_keys)
+    runner.world.poses = _timed(totals, "pose", runner.world.poses)
+    runner_module.seed_plan = _timed(totals, "inputs", runner_module.seed_plan)
+    runner_module.seed_record = _timed(totals, "record", runner_module.seed_record)
     warm_from = args.warm_from if args.warm_from is not None else args.budget // 2
     windows = {}
     start, snapshot = time.perf_counter(), None
@@ -97,7 +97,7 @@ def main() -> None:
         per["rest"] = 1e3 * wall / evals - sum(per.values())
         report[name] = {"evaluations": evals, "wall_s": wall, "ms_per_evaluation": per}
         print(f"{name:<6} {evals:>6} {wall / evals:>7.3f}" + "".join(f" {per.get(c, 0):>7.2f}" for c in columns))
-    report["counters"] = runner.counters.as_dict()
+    report["counters"] = as_dict(jax.device_get(runner.state.counters), 0)
     report["compilations"] = _COMPILES["count"]
     if snapshot is not None:
         late = _COMPILES["names"][compiles_before_warm:]

@@ -1,12 +1,11 @@
 """Replications as a batch axis: wall time of E evaluations for S seeds stepped together.
 
-Each case is one process running :class:`~rfqd_jax.algorithms.replications.BatchedRunner`
-(RF-QD, MJX world, small model) for S seeds: a warm-up that compiles every path (random
-init, first training, refill, selection, retraining, a reset), then E timed evaluations
-(each one real behaviour per seed, retrains and refills included). The table gives the
-ratio time(S) / time(1): S for a machine that gains nothing from batching, near 1 where
-the batch is free. ``sequential`` is the plain ``Runner`` on the MJX world for reference.
-Every case runs in its own subprocess with a timeout.
+Each case is one process running :class:`~rfqd_jax.algorithms.runner.Runner` (RF-QD, MJX
+world, small model) for S seeds: a warm-up that compiles every path (random init, first
+training, refill, selection, retraining, a reset), then E timed evaluations (each one real
+behaviour per seed, retrains and refills included). The table gives the ratio
+time(S) / time(1): S for a machine that gains nothing from batching, near 1 where the batch
+is free. Every case runs in its own subprocess with a timeout.
 
     python benchmarks/replications.py --out benchmarks/results/replications_cpu.json
     python benchmarks/replications.py --evaluations 40 --out benchmarks/results/replications_gpu.json
@@ -26,26 +25,22 @@ OVERRIDES = ["world.backend=mjx", *SMALL_RF_QD]
 
 
 def _totals(runner: object) -> tuple[int, int]:
-    """Retrainings and refills (summed over seeds) so far of a ``Runner`` or ``BatchedRunner``."""
-    counters = runner.counters if isinstance(runner.counters, list) else [runner.counters]
-    return counters[0].retrains, sum(c.refills for c in counters)
+    """Retrainings and refills (summed over seeds) so far of a ``Runner``."""
+    counters = runner.state.counters
+    return int(counters.retrains[0]), int(counters.refills.sum())
 
 
 def _run_case(case: str, num_seeds: int, warmup: int, evaluations: int) -> dict:
     import jax
     import numpy as np
 
-    from rfqd_jax.algorithms.loop import Runner
-    from rfqd_jax.algorithms.replications import BatchedRunner
+    from rfqd_jax.algorithms.runner import Runner
     from rfqd_jax.config import load_config
 
     config = load_config(overrides=OVERRIDES)
     start = time.perf_counter()
-    if case == "sequential":
-        runner = Runner(config)
-    else:
-        runner = BatchedRunner(config, list(range(num_seeds)))
-        runner.world.reset(np.zeros(num_seeds, bool))  # compiles the per-seed reset
+    runner = Runner(config, list(range(num_seeds)))
+    runner.world.reset(np.zeros(num_seeds, bool))  # compiles the per-seed reset
     for _ in range(warmup):
         runner.step()
     warmup_s = time.perf_counter() - start
@@ -94,7 +89,6 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 4, 10], help="numbers of seeds S")
     parser.add_argument("--evaluations", type=int, default=10, help="timed evaluations E")
     parser.add_argument("--warmup", type=int, default=10, help="evaluations before timing (compiles every path)")
-    parser.add_argument("--no-sequential", action="store_true", help="skip the sequential Runner reference")
     parser.add_argument("--timeout", type=float, default=1200.0, help="seconds per case")
     parser.add_argument("--out", default=None, help="JSON output path")
     parser.add_argument("--case", default=None, help=argparse.SUPPRESS)
@@ -103,7 +97,7 @@ def main() -> None:
     if args.case:
         print(json.dumps(_run_case(args.case, args.num_seeds, args.warmup, args.evaluations)))
         return
-    cases = ([] if args.no_sequential else [("sequential", 1)]) + [("batched", s) for s in args.seeds]
+    cases = [("batched", s) for s in args.seeds]
     rows = []
     for case, seeds in cases:
         rows.append(_subprocess(case, seeds, args))

@@ -3,7 +3,7 @@
 ``imagine`` cases: one :func:`~rfqd_jax.model.imagination.imagine` call (a generation) over a
 candidate batch of B split over D devices (:func:`rfqd_jax.sharding.shard_leading`), the
 model replicated; the fastest of ``--reps`` calls. ``replications`` cases:
-:class:`~rfqd_jax.algorithms.replications.BatchedRunner` (RF-QD, small model) for S seeds
+:class:`~rfqd_jax.algorithms.runner.Runner` (RF-QD, small model) for S seeds
 with ``parallel.devices=D``, a warm-up that compiles every path, then E timed evaluations
 per seed; evaluations/s counts all seeds. Each case runs in its own subprocess with a
 timeout: on a CPU with D fake devices (``--xla_force_host_platform_device_count=D``, which
@@ -65,12 +65,12 @@ def _imagine_case(devices: int, batch: int, hidden: int, model_step: int, reps: 
 def _replications_case(devices: int, seeds: int, backend: str, warmup: int, evaluations: int) -> dict:
     import jax
 
-    from rfqd_jax.algorithms.replications import BatchedRunner
+    from rfqd_jax.algorithms.runner import Runner
     from rfqd_jax.config import load_config
 
     config = load_config(overrides=OVERRIDES + [f"world.backend={backend}", f"parallel.devices={devices}"])
     begin = time.perf_counter()
-    runner = BatchedRunner(config, list(range(seeds)))
+    runner = Runner(config, list(range(seeds)))
     for _ in range(warmup):
         runner.step()
     warmup_s = time.perf_counter() - begin
@@ -81,7 +81,7 @@ def _replications_case(devices: int, seeds: int, backend: str, warmup: int, eval
     return {
         "case": "replications", "devices": devices, "seeds": seeds, "backend": backend, "evaluations": evaluations,
         "seconds": seconds, "evaluations_per_s": seeds * evaluations / seconds, "warmup_s": warmup_s,
-        "retrains": runner.counters[0].retrains, "refills": sum(c.refills for c in runner.counters),
+        "retrains": int(runner.state.counters.retrains[0]), "refills": int(runner.state.counters.refills.sum()),
         "device": str(jax.devices()[0]),
     }
 

@@ -1,6 +1,6 @@
 """Selection policy latency: one real step's choice from a candidate buffer of C slots.
 
-Times exactly what :meth:`rfqd_jax.algorithms.loop.Runner._choose` does per real step in
+Times what the runner's choice (:func:`rfqd_jax.algorithms.step.choose`) does per real step in
 RF-QD once the buffer holds candidates: one call of
 :func:`rfqd_jax.algorithms.candidates.choose` (novelty of the C predicted descriptors
 against the real archive (k nearest filled cells), ``select`` (pose composition, epsilon and

@@ -35,8 +35,9 @@ def arguments(
     parser.add_argument("--seeds", type=int, default=10, help="replications (seeds 0..N-1)")
     parser.add_argument("--jobs", type=int, default=1, help="runs in parallel processes")
     parser.add_argument(
-        "--batched", action="store_true",
-        help="each variant's seeds as one process of batched replications (train --seeds), laid out as per-seed runs",
+        "--one-process-per-seed", dest="batched", action="store_false",
+        help="run each seed in a process of its own (default: each variant's seeds in one process, as "
+        "train --seeds; the run files are laid out per seed either way)",
     )
     parser.add_argument("--runs", type=Path, default=Path("runs/experiments"), help="parent of the run directories")
     parser.add_argument("--tag", default="", help="suffix of the result files (e.g. a reduced budget)")
@@ -98,7 +99,7 @@ def _run_one(config_path: str, overrides: list[str], run_dir: str) -> str:
 
 
 def _run_batch(config_path: str, overrides: list[str], variant_dir: str, seeds: list[int]) -> str:
-    """The seeds of one variant as batched replications in ``variant_dir`` (resumed if started)."""
+    """The seeds of one variant in one process, into ``variant_dir`` (resumed if started)."""
     from rfqd_jax.checkpoint import has_checkpoint
     from rfqd_jax.config import load_config
     from rfqd_jax.train import run
@@ -176,8 +177,8 @@ def run_grid(config: Path, variants: dict[str, list[str]], args: argparse.Namesp
 
     With ``--run-only`` it runs those variants' seeds and exits (status 0) before any table.
 
-    Seed ``s`` of a variant runs in ``RUNS/CONFIG{tag}/VARIANT/seed<s>/`` either alone or, with
-    ``--batched``, in one process with the variant's other seeds (the same files either way).
+    Seed ``s`` of a variant runs in ``RUNS/CONFIG{tag}/VARIANT/seed<s>/``, in one process with the
+    variant's other seeds or, with ``--one-process-per-seed``, alone (the same files either way).
     The pool takes the runs seed by seed (seed 0 of every variant, then seed 1, ...): with a
     cold compilation cache its workers then compile different variants' programs at once, not
     the same ones twice, and a sweep stopped early has run about as many seeds of each variant;

@@ -30,7 +30,8 @@ from emitters import EMITTERS
 
 from rfqd_jax.algorithms.candidates import candidates_from_imagination, new_elites, select_and_take
 from rfqd_jax.algorithms.imagined_qd import ImaginationSetup, imagined_repertoire
-from rfqd_jax.algorithms.loop import Runner
+from rfqd_jax.algorithms.runner import Runner
+from rfqd_jax.seed_axis import take_seed
 from rfqd_jax.checkpoint import CheckpointError, RunCheckpoints
 from rfqd_jax.config import ConfigError, load_config
 
@@ -46,7 +47,7 @@ def stage_disagreements(runner: Runner, emitter: str, key: jax.Array) -> tuple[i
     """How many new imagined elites, and the mean predicted disagreement of those, of the candidate buffer and of the first choice."""
     config = runner.config
     setup = ImaginationSetup.from_config(dataclasses.replace(config, imagination=dataclasses.replace(config.imagination, emitter=emitter)))
-    a = runner.arrays
+    a = take_seed(runner.state, 0)
     imagined, _, _ = imagined_repertoire(key, a.real, a.model_state, a.start_state, setup)
     new = np.asarray(new_elites(imagined, a.real))
     dis = np.asarray(imagined.extras["disagreement"])
@@ -54,7 +55,7 @@ def stage_disagreements(runner: Runner, emitter: str, key: jax.Array) -> tuple[i
     if not new.any():  # nothing new imagined: no buffer to choose from
         return 0, float("nan"), float("nan"), float("nan")
     in_buffer = np.asarray(cand.disagreement)[np.asarray(cand.mask)]
-    chosen = select_and_take(runner.world.pose, cand, a.real, runner.arena, runner.selection, config.repertoire.novelty_k)[3]
+    chosen = select_and_take(runner.world.poses()[0], cand, a.real, take_seed(runner.arena, 0), runner.selection, config.repertoire.novelty_k)[3]
     return int(new.sum()), float(dis[new].mean()), float(in_buffer.mean()), float(chosen)
 
 

@@ -1,8 +1,8 @@
 """Device meshes and placement: one 1-D mesh, pytrees sharded on their leading axis or replicated.
 
-The work of this package splits along one axis with no communication: the seeds of
-batched replications (:class:`~rfqd_jax.algorithms.replications.BatchedRunner`) and the
-candidate batch of an imagined generation. So a mesh is 1-D (axis :data:`AXIS`) over this
+The work of this package splits along one axis with no communication: the seeds of a
+runner (:class:`~rfqd_jax.algorithms.runner.Runner`) and the candidate batch of an imagined
+generation. So a mesh is 1-D (axis :data:`AXIS`) over this
 process's devices; arrays that carry that axis get ``PartitionSpec(AXIS)`` on their leading
 dimension, everything else (model weights shared by the batch, the MJX model) is replicated.
 ``jax.jit`` then partitions the vmapped steps itself (GSPMD): no ``shard_map``, no change to

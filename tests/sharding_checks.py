@@ -15,12 +15,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rfqd_jax.algorithms import loop
 from rfqd_jax.algorithms.imagined_qd import ImaginationSetup, imagined_repertoire, predict
-from rfqd_jax.algorithms.loop import Runner
-from rfqd_jax.algorithms.replications import BatchedRunner
+from rfqd_jax.algorithms import step
+from rfqd_jax.algorithms.runner import Runner
+from rfqd_jax.seed_axis import take_seed
 from rfqd_jax.config import Config, ConfigError, load_config
-from rfqd_jax.sharding import AXIS, leading_sharding, make_mesh, mesh_from_config, process_seeds, shard_leading
+from rfqd_jax.sharding import AXIS, first_device, leading_sharding, make_mesh, mesh_from_config, process_seeds, shard_leading
 from tests.helpers import SMALL_CIRCLE, TINY, assert_row_matches, compilations, compile_count
 
 SEEDS = [0, 1, 2, 3]
@@ -60,14 +60,14 @@ def check_imagination() -> None:
     mesh = make_mesh(4)
     assert mesh.devices.size == 4 and make_mesh(2).devices.size == 2
     _raises_config_error(lambda: make_mesh(5), "parallel.devices: 5 requested")
-    # the sequential loop with parallel.devices=4 shards its imagination and runs the same
+    # a single run with parallel.devices=4 shards its imagination and runs the same
     rows, runners = {}, {}
     for devices in (1, 4):
         runners[devices] = Runner(_config("arena.beta=0.1", f"parallel.devices={devices}"))
         rows[devices] = [runners[devices].step() for _ in range(10)]
-    assert runners[4].setup.batch_sharding is not None and rows[4][-1]["refills"] == 1
+    assert runners[4].setup.imagination.batch_sharding is not None and rows[4][-1][0]["refills"] == 1
     assert rows[4] == rows[1]
-    trained = jax.tree_util.tree_map(jnp.asarray, jax.device_get(runners[1].arrays))  # on no device in particular
+    trained = jax.tree_util.tree_map(jnp.asarray, jax.device_get(take_seed(runners[1].state, 0)))  # on no device in particular
     model_state, real, start = trained.model_state, trained.real, trained.start_state
     config = _config("imagination.batch_size=64", "imagination.max_generations=3", "imagination.num_added=1000")
     assert mesh_from_config(config.parallel) is None  # parallel.devices defaults to 1: nothing placed
@@ -94,13 +94,13 @@ def check_imagination() -> None:
     assert "sharding_constraint" in text or "Sharding" in text
 
 
-def _batched(devices: int, steps: int, *extra: str) -> tuple[BatchedRunner, list[list[dict]]]:
-    runner = BatchedRunner(_config(f"parallel.devices={devices}", *extra), SEEDS)
+def _batched(devices: int, steps: int, *extra: str) -> tuple[Runner, list[list[dict]]]:
+    runner = Runner(_config(f"parallel.devices={devices}", *extra), SEEDS)
     return runner, [runner.step() for _ in range(steps)]
 
 
-def _assert_sharded_runner(runner: BatchedRunner) -> None:
-    arrays = runner.arrays
+def _assert_sharded_runner(runner: Runner) -> None:
+    arrays = runner.state
     for leaf in (arrays.real.genotypes, arrays.buffer.inputs, arrays.candidates.params, arrays.key, arrays.last_collided):
         _assert_split(leaf, 4)
     for leaf in jax.tree_util.tree_leaves(arrays.model_state.params):
@@ -110,14 +110,14 @@ def _assert_sharded_runner(runner: BatchedRunner) -> None:
 
 def check_batched_vanilla() -> None:
     """Vanilla-QD, C worlds: 4 seeds split over 4 devices give the rows of one device bit for bit."""
-    _raises_config_error(lambda: BatchedRunner(_config("parallel.devices=4"), [0, 1, 2]), "allowed: 1, 3")
-    _raises_config_error(lambda: BatchedRunner(_config("parallel.devices=8"), SEEDS), "8 requested")
+    _raises_config_error(lambda: Runner(_config("parallel.devices=4"), [0, 1, 2]), "allowed: 1, 3")
+    _raises_config_error(lambda: Runner(_config("parallel.devices=8"), SEEDS), "8 requested")
     one, expected = _batched(1, 12, "loop.algorithm=vanilla_qd")
     four, rows = _batched(4, 12, "loop.algorithm=vanilla_qd")
     assert rows == expected
     assert four.mesh is not None and one.mesh is None
     _assert_sharded_runner(four)
-    np.testing.assert_array_equal(np.asarray(four.arrays.real.genotypes), np.asarray(one.arrays.real.genotypes))
+    np.testing.assert_array_equal(np.asarray(four.state.real.genotypes), np.asarray(one.state.real.genotypes))
     assert any(r["resets"] > 0 for r in rows[-1])  # the per-seed reset ran on the mesh
 
 
@@ -126,7 +126,7 @@ def check_batched_rf_qd() -> None:
 
     The models' weights are not bit-equal: XLA rounds the Adam steps of 4 seeds vmapped on
     one device differently from 4 partitions of one seed each (as it rounds a vmapped step
-    differently from an unbatched one, ``tests/algorithms/test_replications.py``), and
+    differently from an unbatched one), and
     Adam's normalised steps carry the bits up: measured here, the largest weight difference
     is 6e-4 of the largest weight after the first training, 2e-2 after the third. So the
     predicted disagreement is compared with a relative tolerance, and the candidates a refill
@@ -137,10 +137,11 @@ def check_batched_rf_qd() -> None:
     extra = ("arena.beta=0.1", "loop.retrain_every=3")
     _, expected = _batched(1, 18, *extra)
     runner, rows = _batched(4, 12, *extra)
-    before, refills, retrains = compile_count(), sum(c.refills for c in runner.counters), runner.counters[0].retrains
+    counters = lambda: (int(np.sum(runner.state.counters.refills)), int(runner.state.counters.retrains[0]))  # noqa: E731
+    before, (refills, retrains) = compile_count(), counters()
     rows += [runner.step() for _ in range(6)]
     assert compile_count() == before, "recompiled after warm-up"
-    assert runner.counters[0].retrains > retrains and sum(c.refills for c in runner.counters) > refills
+    assert counters()[1] > retrains and counters()[0] > refills
     _assert_sharded_runner(runner)
     for evaluation, (got, want) in enumerate(zip(rows, expected)):
         for s, (row, ref) in enumerate(zip(got, want)):
@@ -155,9 +156,9 @@ def check_batched_mjx() -> None:
     Only placement, running and modes are asserted, not equality with one device: the
     behaviours are as close as differently rounded MJX programs allow, and seed 3's first
     gait (one column) is within that rounding of a foot touchdown. Measured: with one seed
-    per device, as for a one-device BatchedRunner of seed 3 alone, its first behaviour ends
-    7.0e-3 m (x 5.6e-3 m) from the one-device batch of 4, the MuJoCo C world and the sequential
-    MJX world (these within 6e-6 m). The scene is the same (``tests/algorithms/test_replications.py``);
+    per device, as for a one-device Runner of seed 3 alone, its first behaviour ends
+    7.0e-3 m (x 5.6e-3 m) from the one-device batch of 4, the MuJoCo C world and the single
+    MJX world (these within 6e-6 m). The scene is the same (``tests/algorithms/test_seeds.py``);
     the C world itself ends on that branch for a 1e-5 change of the genotype's amplitudes.
     """
     extra = ("world.backend=mjx", "arena.kind=room", "arena.num_columns=1", "loop.algorithm=vanilla_qd", "loop.random_init=2")
@@ -172,32 +173,32 @@ def check_batched_mjx() -> None:
     assert all(math.isfinite(r["x"]) for rs in rows for r in rs)
 
 
-def check_sequential_mjx() -> None:
+def check_single_mjx() -> None:
     """RF-QD on MJX, one robot, its imagination split over 4 devices: each step's bookkeeping compiles once.
 
     The MJX world returns arrays committed to its device. Before the runner placed its own
     arrays alike (``Runner.place``), the first refill met them beside the mesh-split
-    imagination and stopped ("incompatible devices"); on one device ``loop._record``
+    imagination and stopped ("incompatible devices"); on one device the record step
     compiled three times (fresh arrays, committed ones, the first candidate's).
     """
     runner = Runner(_config("world.backend=mjx", "arena.beta=0.1", "parallel.devices=4"))
-    rows = [runner.step() for _ in range(10)]
+    rows = [runner.step()[0] for _ in range(10)]
     modes = [r["mode"] for r in rows]
     # after the 8 random gaits a refill, and the first step after them may be a recovery move:
     # under jax 0.11.2 the 8th gait ends 0.097 m inside the border, within arena.beta = 0.1 of it
-    assert modes[:8] == ["random"] * 8 and "candidate" in modes[8:] and runner.counters.refills >= 1
-    assert compilations(loop._record) == 1
-    assert runner.arrays.real.genotypes.sharding == runner.placement
+    assert modes[:8] == ["random"] * 8 and "candidate" in modes[8:] and int(runner.state.counters.refills[0]) >= 1
+    assert compilations(step.seed_record) == 1
+    assert runner.state.real.genotypes.sharding == first_device()
     assert all(math.isfinite(r["x"]) for r in rows)
 
 
 def check_distributed(out: str) -> None:
     """One process of a 2-process ``jax.distributed`` job: its 2 seeds over its 2 devices, rows to ``out``."""
     config = _config("loop.algorithm=vanilla_qd", "parallel.devices=0", "parallel.distributed=true")
-    runner = BatchedRunner(config, SEEDS)
+    runner = Runner(config, SEEDS)
     assert jax.process_count() == 2 and jax.device_count() == 4 and jax.local_device_count() == 2
     assert runner.seeds == process_seeds(SEEDS) == SEEDS[2 * jax.process_index() : 2 * jax.process_index() + 2]
-    _assert_split(runner.arrays.real.genotypes, 2)
+    _assert_split(runner.state.real.genotypes, 2)
     rows = [runner.step() for _ in range(10)]
     with open(out, "w") as fh:
         json.dump(rows, fh)

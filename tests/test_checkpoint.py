@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rfqd_jax.algorithms.loop import LoopArrays, Runner
-from rfqd_jax.algorithms.replications import BatchedRunner
+from rfqd_jax.algorithms.run_state import RunState
+from rfqd_jax.algorithms.runner import Runner
 from rfqd_jax import checkpoint
 from rfqd_jax.checkpoint import CheckpointError, RunCheckpoints
 from rfqd_jax.config import load_config
@@ -22,7 +22,7 @@ def _runner(*extra: str) -> Runner:
     return Runner(load_config(overrides=TINY + list(extra)))
 
 
-def _saved_at_12(runner: Runner | BatchedRunner, tmp_path: Path) -> tuple[RunCheckpoints, list]:
+def _saved_at_12(runner: Runner, tmp_path: Path) -> tuple[RunCheckpoints, list]:
     """``runner`` checkpointed at evaluation 12, and the rows of its next 8 steps."""
     for _ in range(12):
         runner.step()
@@ -46,14 +46,14 @@ def test_restore_continues_exactly(tmp_path: Path):
     fresh = _runner()
     assert store.restore(fresh).evaluation == 12
     assert [fresh.step() for _ in range(8)] == expected
-    np.testing.assert_array_equal(np.asarray(fresh.arrays.real.genotypes), np.asarray(runner.arrays.real.genotypes))
+    np.testing.assert_array_equal(np.asarray(fresh.state.real.genotypes), np.asarray(runner.state.real.genotypes))
 
 
 def test_a_run_resumed_between_falls_resets_the_fallen_robot_as_the_uninterrupted_one(tmp_path: Path):
     """The falls in a row are run state: saved after two of three, the resumed run resets at the third."""
     runner = _runner("loop.fall_reset_after=3")
     runner.step()
-    upend(runner.world)
+    upend(runner.world.worlds[0])
     runner.step()
     runner.step()
     store = RunCheckpoints(tmp_path, keep=1)
@@ -62,7 +62,7 @@ def test_a_run_resumed_between_falls_resets_the_fallen_robot_as_the_uninterrupte
     fresh = _runner("loop.fall_reset_after=3")
     store.restore(fresh)
     assert [fresh.step() for _ in range(3)] == expected
-    assert [r["reset"] for r in expected] == [True, False, False] and expected[0]["fall_resets"] == 1
+    assert [r[0]["reset"] for r in expected] == [True, False, False] and expected[0][0]["fall_resets"] == 1
 
 
 @pytest.mark.parametrize("capacity", [100, 4000])  # a ring that has wrapped; one filled from slot 0 up to 360
@@ -74,9 +74,9 @@ def test_only_the_filled_replay_slots_are_saved_and_restore_refills_the_rest(tmp
     fresh = _runner(f"model.replay_capacity={capacity}")
     fresh.step()  # a restore overwrites every slot, filled ones or not
     store.restore(fresh)
-    assert fresh.arrays.buffer.inputs.shape[0] == capacity
-    assert int(np.asarray(fresh.arrays.buffer.valid).sum()) == min(12 * 30, capacity)
-    np.testing.assert_array_equal(np.asarray(fresh.arrays.buffer.insertion_index)[360:], -1)
+    assert fresh.state.buffer.inputs.shape[1] == capacity
+    assert int(np.asarray(fresh.state.buffer.valid).sum()) == min(12 * 30, capacity)
+    np.testing.assert_array_equal(np.asarray(fresh.state.buffer.insertion_index)[0, 360:], -1)
     assert [fresh.step() for _ in range(8)] == expected
 
 
@@ -98,7 +98,7 @@ def test_damaged_newest_checkpoint_falls_back_to_the_previous(tmp_path: Path):
     fresh = _runner()
     restored = store.restore(fresh)
     assert restored.evaluation == 5 and restored.skipped == [10]
-    assert fresh.counters.evaluations == 5
+    assert fresh.evaluation == 5 and int(fresh.state.counters.evaluations[0]) == 5
 
 
 def test_resume_with_another_config_is_refused(tmp_path: Path):
@@ -118,7 +118,7 @@ def test_a_config_change_that_resizes_the_run_state_is_refused_even_when_allowed
 
 @pytest.mark.parametrize(
     ("saved", "resumed", "refusal"),
-    [(4000, 2000, None), (4000, 300, r"holds \['arrays'\]\.buffer\.inputs of shape \(360, "), (100, 200, "model.replay_capacity cannot become 200")],
+    [(4000, 2000, None), (4000, 300, r"holds \['state'\]\.buffer\.inputs of shape \(1, 360, "), (100, 200, "model.replay_capacity cannot become 200")],
 )
 def test_the_replay_capacity_may_change_only_before_the_ring_wraps(tmp_path: Path, saved: int, resumed: int, refusal: str | None):
     """12 behaviours put 360 transitions in the ring: they fit 4,000 and 2,000 slots alike, not 300
@@ -128,18 +128,18 @@ def test_the_replay_capacity_may_change_only_before_the_ring_wraps(tmp_path: Pat
     other = _runner(f"model.replay_capacity={resumed}")
     if refusal is None:
         assert store.restore(other, allow_config_change=True).evaluation == 12
-        assert other.arrays.buffer.capacity == resumed
+        assert other.state.buffer.inputs.shape[1] == resumed
         np.testing.assert_array_equal(
-            np.asarray(other.arrays.buffer.inputs)[:360], np.asarray(runner.arrays.buffer.inputs)[:360]
+            np.asarray(other.state.buffer.inputs)[:, :360], np.asarray(runner.state.buffer.inputs)[:, :360]
         )
     else:
         with pytest.raises(CheckpointError, match=refusal):
             store.restore(other, allow_config_change=True)
 
 
-def _saved_before(section: str, key: str, counters: tuple[str, ...], tmp_path: Path, monkeypatch) -> RunCheckpoints:
+def _saved_before(section: str, key: str, tmp_path: Path, monkeypatch) -> RunCheckpoints:
     """A :data:`TINY` run checkpointed after one evaluation as a version before ``section.key``
-    and ``counters`` existed would have written it."""
+    existed would have written it."""
     runner = _runner()
     runner.step()
     written = checkpoint._python_state
@@ -147,8 +147,6 @@ def _saved_before(section: str, key: str, counters: tuple[str, ...], tmp_path: P
     def without_the_key(r):
         state = written(r)
         del state["config"][section][key]
-        for counter in counters:
-            del state["counters"][counter]
         return state
 
     monkeypatch.setattr(checkpoint, "_python_state", without_the_key)
@@ -159,12 +157,10 @@ def _saved_before(section: str, key: str, counters: tuple[str, ...], tmp_path: P
 
 
 def test_a_checkpoint_older_than_a_config_key_resumes_with_its_default(tmp_path: Path, monkeypatch):
-    """A checkpoint written before ``selection.refill_on_fallback`` and the ``fallback_refills``
-    counter existed resumes (the counter from 0); setting the key on is a change."""
-    store = _saved_before("selection", "refill_on_fallback", ("fallback_refills",), tmp_path, monkeypatch)
+    """A checkpoint written before ``selection.refill_on_fallback`` existed resumes; setting the key on is a change."""
+    store = _saved_before("selection", "refill_on_fallback", tmp_path, monkeypatch)
     resumed = _runner()
     assert store.restore(resumed).evaluation == 1
-    assert resumed.counters.fallback_refills == 0
     with pytest.raises(CheckpointError, match=r"changed: selection.refill_on_fallback\)"):
         store.restore(_runner("selection.refill_on_fallback=true"))
 
@@ -172,11 +168,11 @@ def test_a_checkpoint_older_than_a_config_key_resumes_with_its_default(tmp_path:
 def test_a_checkpoint_older_than_the_fall_reset_resumes_as_it_began_only_with_it_off(tmp_path: Path, monkeypatch):
     """Runs begun before ``loop.fall_reset_after`` never reset a fallen robot: the default (3) is
     a change for them, named; ``loop.fall_reset_after=0`` resumes them as they were begun."""
-    store = _saved_before("loop", "fall_reset_after", ("falls", "falls_in_a_row", "fall_resets"), tmp_path, monkeypatch)
+    store = _saved_before("loop", "fall_reset_after", tmp_path, monkeypatch)
     with pytest.raises(CheckpointError, match=r"changed: loop.fall_reset_after\)"):
         store.restore(_runner())
     resumed = _runner("loop.fall_reset_after=0")
-    assert store.restore(resumed).evaluation == 1 and resumed.counters.falls == 0
+    assert store.restore(resumed).evaluation == 1
 
 
 def test_a_finished_run_resumed_with_a_larger_budget_goes_on_as_one_begun_with_it(tmp_path: Path):
@@ -200,8 +196,8 @@ def test_no_checkpoint_is_an_error(tmp_path: Path):
         RunCheckpoints(tmp_path, keep=1).restore(_runner())
 
 
-def _batched(*extra: str, seeds: tuple[int, ...] = (0, 1)) -> BatchedRunner:
-    return BatchedRunner(load_config(overrides=TINY + ["arena.radius=0.4", *extra]), list(seeds))
+def _batched(*extra: str, seeds: tuple[int, ...] = (0, 1)) -> Runner:
+    return Runner(load_config(overrides=TINY + ["arena.radius=0.4", *extra]), list(seeds))
 
 
 def test_batched_restore_continues_exactly(tmp_path: Path):
@@ -210,10 +206,10 @@ def test_batched_restore_continues_exactly(tmp_path: Path):
     store, expected = _saved_at_12(runner, tmp_path)
     fresh = _batched()
     assert store.restore(fresh).evaluation == 12
-    assert [c.evaluations for c in fresh.counters] == [12, 12]
+    assert np.asarray(fresh.state.counters.evaluations).tolist() == [12, 12]
     assert [fresh.step() for _ in range(8)] == expected
     assert expected[-1][0]["resets"] + expected[-1][0]["recovery_steps"] > 0  # the worlds' states mattered
-    np.testing.assert_array_equal(np.asarray(fresh.arrays.real.genotypes), np.asarray(runner.arrays.real.genotypes))
+    np.testing.assert_array_equal(np.asarray(fresh.state.real.genotypes), np.asarray(runner.state.real.genotypes))
     np.testing.assert_array_equal(np.asarray(fresh.world.poses()), np.asarray(runner.world.poses()))
 
 
@@ -221,7 +217,7 @@ MJX = ["world.backend=mjx", "loop.algorithm=vanilla_qd", "loop.random_init=3", "
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("batched", [False, True], ids=["sequential", "batched"])
+@pytest.mark.parametrize("batched", [False, True], ids=["one seed", "two seeds"])
 def test_an_mjx_run_restores_and_continues_exactly(tmp_path: Path, batched: bool):
     """The MJX data, size-zero leaves included (orbax saves none), round-trips through a checkpoint."""
     make = (lambda: _batched(*MJX)) if batched else (lambda: _runner(*MJX))
@@ -234,39 +230,47 @@ def test_an_mjx_run_restores_and_continues_exactly(tmp_path: Path, batched: bool
     fresh = make()
     assert store.restore(fresh).evaluation == 4
     assert [fresh.step() for _ in range(3)] == expected
-    poses = (lambda r: r.world.poses()) if batched else (lambda r: r.world.pose)
-    np.testing.assert_array_equal(np.asarray(poses(fresh)), np.asarray(poses(runner)))
+    np.testing.assert_array_equal(np.asarray(fresh.world.poses()), np.asarray(runner.world.poses()))
     saved = runner.world.get_state()["mjx_data"]
     assert "qpos" in saved and "act" not in saved  # size zero: the hexapod has no actuator states
     with pytest.raises(ValueError, match=r"missing \['qpos'\]"):
         fresh.world.set_state({"mjx_data": {k: v for k, v in saved.items() if k != "qpos"}})
 
 
-def test_batched_checkpoint_of_other_seeds_or_a_single_run_is_refused(tmp_path: Path):
+def test_a_checkpoint_of_other_seeds_is_refused(tmp_path: Path):
     runner = _batched()
     runner.step()
     store = RunCheckpoints(tmp_path / "batched", keep=1)
     store.save(runner)
     with pytest.raises(CheckpointError, match=r"holds seeds \[0, 1\], not \[0, 2\]"):
         store.restore(_batched(seeds=(0, 2)))
-    with pytest.raises(CheckpointError, match="batched replications"):
+    with pytest.raises(CheckpointError, match=r"holds seeds \[0, 1\], not \[0\]"):
         store.restore(_runner("arena.radius=0.4"))
-    single = RunCheckpoints(tmp_path / "single", keep=1)
-    sequential = _runner("arena.radius=0.4")
-    sequential.step()
-    single.save(sequential)
-    with pytest.raises(CheckpointError, match="single-seed run"):
-        single.restore(_batched())
+
+
+def test_a_checkpoint_of_the_earlier_format_is_refused_with_what_to_do(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    """rfqd_jax 0.1 kept the counters in the checkpoint's JSON side: such a checkpoint is refused in one line."""
+    runner = _runner()
+    runner.step()
+    written = checkpoint._python_state
+    monkeypatch.setattr(checkpoint, "_python_state", lambda r: {**written(r), "counters": {"evaluations": 1}})
+    store = RunCheckpoints(tmp_path, keep=1)
+    store.save(runner)
+    monkeypatch.undo()
+    with pytest.raises(CheckpointError, match=r"checkpoint 1 was written by rfqd_jax 0.1, .*pip install 'rfqd_jax<0.2'"):
+        store.restore(_runner())
 
 
 def test_damaged_counters_are_detected(tmp_path: Path):
-    """The JSON side is digested too: an edited counter is not silently loaded."""
+    """The JSON side is digested too: an edited setting is not silently loaded."""
     runner = _batched()
     runner.step()
     store = RunCheckpoints(tmp_path, keep=1)
     store.save(runner)
     meta = tmp_path / "checkpoints" / "1" / "meta" / "metadata"
-    meta.write_text(meta.read_text().replace('"resets": 0', '"resets": 7', 1))
+    edited = meta.read_text().replace('"budget": ', '"budget": 1', 1)
+    assert edited != meta.read_text()
+    meta.write_text(edited)
     with pytest.raises(CheckpointError, match=r"no intact checkpoint to resume from \(damaged: \[1\]\)"):
         store.restore(_batched())
 
@@ -280,11 +284,11 @@ def test_a_checkpoint_of_another_versions_state_is_refused_by_name(tmp_path: Pat
     runner.step()
     save_as = checkpoint._to_saveable
 
-    def older(arrays: LoopArrays, world_state: dict, rows: int) -> dict:
-        saved = save_as(arrays, world_state, rows)
-        state = flax.serialization.to_state_dict(saved["arrays"])
-        state.pop("recovery_collided")
-        return {**saved, "arrays": state}
+    def older(state: RunState, world_state: dict, rows: int) -> dict:
+        saved = save_as(state, world_state, rows)
+        tree = flax.serialization.to_state_dict(saved["state"])
+        tree.pop("recovery_collided")
+        return {**saved, "state": tree}
 
     monkeypatch.setattr(checkpoint, "_to_saveable", older)
     store = RunCheckpoints(tmp_path, keep=1)

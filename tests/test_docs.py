@@ -31,7 +31,7 @@ def test_reference_builds_strictly_and_documents_the_public_api(tmp_path):
         "model": ["rfqd_jax.model.imagination.imagine", "rfqd_jax.model.replay_buffer.add_trajectory"],
         "world": ["rfqd_jax.world.make_world", "rfqd_jax.world.base.World.execute", "rfqd_jax.world.mujoco_world.MujocoWorld"],
         "arenas": ["rfqd_jax.arenas.signed_distance", "rfqd_jax.arenas.build_arena"],
-        "algorithms": ["rfqd_jax.algorithms.loop.Runner.step"],
+        "algorithms": ["rfqd_jax.algorithms.runner.Runner.step", "rfqd_jax.algorithms.step.choose", "rfqd_jax.algorithms.variants.ALGORITHMS"],
         "config": ["rfqd_jax.config.load_config"],
     }
     for page, anchors in pages.items():

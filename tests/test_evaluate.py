@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from rfqd_jax.algorithms.loop import Runner
+from rfqd_jax.algorithms.runner import Runner
+from rfqd_jax.seed_axis import take_seed
 from rfqd_jax.config import load_config
 from rfqd_jax.evaluate import evaluate_run, main
 from rfqd_jax.render import video_suffix
@@ -20,14 +21,14 @@ def _finished_run(tmp_path):
     for _ in range(12):
         runner.step()
     write_config(config, tmp_path)
-    save_archive(runner.arrays.real, tmp_path / "archive.npz")
+    save_archive(take_seed(runner.state.real, 0), tmp_path / "archive.npz")
     return runner
 
 
 def test_c_backend_reproduces_an_archive_made_from_resets(tmp_path):
     runner = _finished_run(tmp_path)
     report = evaluate_run(tmp_path, ["mujoco"])
-    filled = int(np.isfinite(np.asarray(runner.arrays.real.fitnesses)).sum())
+    filled = int(np.isfinite(np.asarray(take_seed(runner.state.real, 0).fitnesses)).sum())
     assert report["elites"] == filled > 0
     assert report["mujoco"]["valid"] == filled
     # reset-free start states differ from the reset pose, so descriptors move a little

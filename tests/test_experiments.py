@@ -30,7 +30,7 @@ def _table1(tmp: Path, *extra: str, timeout: float = 900) -> subprocess.Complete
 def per_seed_sweep(tmp_path_factory) -> Path:
     """table1.py with one process per (variant, seed)."""
     tmp = tmp_path_factory.mktemp("per_seed")
-    proc = _table1(tmp)
+    proc = _table1(tmp, "--one-process-per-seed")
     assert proc.returncode == 0, proc.stderr[-2000:]
     return tmp
 
@@ -49,7 +49,7 @@ def test_table1_script_writes_table_csv_and_figures(per_seed_sweep):
         assert (results / name).stat().st_size > 10_000
     logs = sorted((tmp_path / "runs").rglob("metrics.csv"))
     stamps = [p.stat().st_mtime_ns for p in logs]
-    again = _table1(tmp_path, timeout=300)
+    again = _table1(tmp_path, "--one-process-per-seed", timeout=300)
     assert again.returncode == 0 and len(logs) == 6
     assert [p.stat().st_mtime_ns for p in logs] == stamps  # finished runs are reused, not run again
 
@@ -59,9 +59,9 @@ def _files(runs: Path) -> set[str]:
 
 
 @pytest.mark.slow
-def test_table1_batched_gives_the_per_seed_layout_and_table(per_seed_sweep, tmp_path):
-    """``--batched``: one process per variant, the same run files and the same table as per-seed processes."""
-    proc = _table1(tmp_path, "--batched")
+def test_table1_seeds_in_one_process_give_the_per_seed_layout_and_table(per_seed_sweep, tmp_path):
+    """By default one process per variant: the same run files and the same table as per-seed processes."""
+    proc = _table1(tmp_path)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "finished vanilla_qd seeds 0, 1" in proc.stdout
     per_seed, batched = per_seed_sweep / "runs", tmp_path / "runs"
@@ -76,7 +76,7 @@ def test_table1_batched_gives_the_per_seed_layout_and_table(per_seed_sweep, tmp_
         assert (tmp_path / "results" / name).read_text() == (per_seed_sweep / "results" / name).read_text()
     logs = sorted(batched.rglob("metrics.csv"))
     stamps = [p.stat().st_mtime_ns for p in logs]
-    again = _table1(tmp_path, "--batched", timeout=300)
+    again = _table1(tmp_path, timeout=300)
     assert again.returncode == 0 and len(logs) == 6
     assert [p.stat().st_mtime_ns for p in logs] == stamps
 

@@ -51,7 +51,7 @@ def test_parallel_config_is_validated():
         load_config(overrides=["parallel.devices=-1"])
     with pytest.raises(ConfigError, match="parallel.distributed: expected true or false"):
         load_config(overrides=["parallel.distributed=2"])
-    from rfqd_jax.algorithms.loop import Runner
+    from rfqd_jax.algorithms.runner import Runner
 
     with pytest.raises(ConfigError, match="parallel.distributed: one run does not span hosts"):
         Runner(load_config(overrides=["parallel.distributed=true"]))
@@ -70,8 +70,8 @@ def test_batched_rf_qd_on_four_devices_equals_one_device_without_recompiling():
     _check("batched_rf_qd", timeout=600)
 
 
-def test_sequential_mjx_run_with_imagination_over_four_devices_compiles_its_step_once():
-    _check("sequential_mjx", timeout=300)
+def test_a_single_mjx_run_with_imagination_over_four_devices_compiles_its_step_once():
+    _check("single_mjx", timeout=300)
 
 
 @pytest.mark.slow
@@ -101,10 +101,10 @@ def test_two_processes_of_a_distributed_job_split_the_seeds(tmp_path: Path):
             p.kill()
     for p, (_, err) in zip(procs, outputs):
         assert p.returncode == 0, err[-4000:]
-    from rfqd_jax.algorithms.replications import BatchedRunner
+    from rfqd_jax.algorithms.runner import Runner
     from tests.sharding_checks import SEEDS, _config
 
-    runner = BatchedRunner(_config("loop.algorithm=vanilla_qd"), SEEDS)
+    runner = Runner(_config("loop.algorithm=vanilla_qd"), SEEDS)
     expected = [runner.step() for _ in range(10)]
     halves = [json.loads((tmp_path / f"rows{pid}.json").read_text()) for pid in range(2)]
     assert [h0 + h1 for h0, h1 in zip(*halves)] == expected

@@ -354,14 +354,12 @@ def test_resuming_a_finished_run_says_so_and_builds_nothing(finished, kind, seed
 
 def _no_runner(monkeypatch) -> None:
     """Building a runner fails the test."""
-    from rfqd_jax.algorithms.loop import Runner
-    from rfqd_jax.algorithms.replications import BatchedRunner
+    from rfqd_jax.algorithms.runner import Runner
 
     def refuse(*args, **kwargs):
         raise AssertionError("a runner was built")
 
     monkeypatch.setattr(Runner, "__init__", refuse)
-    monkeypatch.setattr(BatchedRunner, "__init__", refuse)
 
 
 def test_a_finished_run_extends_with_a_larger_budget(finished, tmp_path):
@@ -383,7 +381,7 @@ def test_a_seed_directory_with_a_log_is_refused_before_a_runner_is_built(tmp_pat
 
 
 def test_ctrl_c_while_the_run_is_set_up_exits_130(tmp_path, monkeypatch):
-    from rfqd_jax.algorithms.loop import Runner
+    from rfqd_jax.algorithms.runner import Runner
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt

@@ -81,6 +81,8 @@ class Runner:
     """
 
     def __init__(self, config: Config, seeds: list[int] | None = None, world: SeedWorlds | None = None) -> None:
+        if seeds is None and config.parallel.distributed:
+            raise ConfigError("parallel.distributed: one run does not span hosts (the seeds of several do); allowed: false")
         seeds = [config.seed] if seeds is None else list(seeds)
         if not seeds or len(set(seeds)) != len(seeds):
             raise ValueError(f"seeds must be a non-empty list of distinct seeds, got {seeds}")
@@ -90,8 +92,6 @@ class Runner:
         self._split_seeds = self.mesh is not None and not (len(seeds) == 1 and self.mesh.devices.size > 1)
         if self._split_seeds:
             check_divisible(len(seeds), self.mesh, "seeds")
-        elif config.parallel.distributed:
-            raise ConfigError("parallel.distributed: one run does not span hosts (the seeds of several do); allowed: false")
         seed_arenas = [arenas.build_arena(config.arena, s) for s in seeds]
         self.config = config
         self.seeds = seeds

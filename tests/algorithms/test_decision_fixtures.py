@@ -18,7 +18,7 @@ What must be equal, and why:
   and the C world, given the same genotypes from the same state, ends on the same pose bit for
   bit: an end-pose tolerance would only hide a change of the world. Only the model's own
   output, the logged ``disagreement``, may differ, by :data:`MODEL_FIELDS` (the tolerance of
-  ``tests/algorithms/test_replications.py``: batched Adam steps round differently in the last
+  ``tests/algorithms/test_seeds.py``: batched Adam steps round differently in the last
   bit and Adam's normalised steps carry it up). Measured on the recording machine: a second
   recording in another process reproduces every column, ``disagreement`` included, with a
   largest deviation of exactly 0.
@@ -65,7 +65,7 @@ from tests.helpers import assert_row_matches
 
 MODEL_BASED = ("da_qd", "naive_da_qd", "rf_qd")
 MODEL_FIELDS = {"disagreement": {"rel_tol": 5e-3}}
-"""The model's prediction in the log rows, as in ``tests/algorithms/test_replications.py``."""
+"""The model's prediction in the log rows, as in ``tests/algorithms/test_seeds.py``."""
 
 
 def _tolerances(algorithm: str) -> dict[str, dict[str, float]]:

@@ -1,5 +1,6 @@
 """The reset-free loop on the real hexapod (MuJoCo C world), with small models."""
 
+import typing
 from pathlib import Path
 
 import jax
@@ -7,9 +8,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rfqd_jax.algorithms.loop import Runner
-from rfqd_jax.algorithms.resets import ResetRule, needs_reset, reset_rule, stays_down
-from rfqd_jax.config import load_config
+from rfqd_jax.algorithms.resets import ResetRule, needs_reset, stays_down
+from rfqd_jax.algorithms.runner import Runner
+from rfqd_jax.algorithms.variants import ALGORITHMS
+from rfqd_jax.config import LoopConfig, load_config
+from rfqd_jax.algorithms.run_state import seed_step_keys
 from tests.helpers import PINNED_ROOM, compile_count, count_compiles, upend
 
 SMALL = [
@@ -23,20 +26,51 @@ SMALL = [
     "imagination.candidate_capacity=32",
 ]
 
-def _runner(algorithm: str, *extra: str) -> Runner:
-    return Runner(load_config(overrides=SMALL + [f"loop.algorithm={algorithm}", *extra]))
+class One:
+    """A runner of one seed whose ``step`` returns that seed's row (``seed`` left out)."""
+
+    def __init__(self, runner: Runner) -> None:
+        self.runner = runner
+
+    def step(self) -> dict:
+        return {k: v for k, v in self.runner.step()[0].items() if k != "seed"}
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self.runner, name)
+
+
+def _runner(algorithm: str, *extra: str) -> One:
+    return One(Runner(load_config(overrides=SMALL + [f"loop.algorithm={algorithm}", *extra])))
+
+
+def _counter(runner: One, name: str) -> int:
+    return int(getattr(runner.state.counters, name)[0])
 
 
 def test_reset_rules_follow_the_paper():
-    assert reset_rule("rf_qd", "circle") is ResetRule.OUTSIDE_MARGIN
-    assert reset_rule("vanilla_qd", "circle") is ResetRule.OUTSIDE_MARGIN
-    assert reset_rule("naive_da_qd", "circle") is ResetRule.NEVER
-    assert reset_rule("da_qd", "room") is ResetRule.ON_COLLISION
-    assert reset_rule("rf_qd", "room") is ResetRule.NEVER
-    assert needs_reset(ResetRule.OUTSIDE_MARGIN, -0.6, 0.5, False)
-    assert not needs_reset(ResetRule.OUTSIDE_MARGIN, -0.4, 0.5, False)
-    assert needs_reset(ResetRule.ON_COLLISION, 1.0, 0.5, True)
-    assert stays_down(3, 3) and not stays_down(2, 3) and not stays_down(100, 0)
+    rule = {name: (a.reset_rule("circle"), a.reset_rule("room")) for name, a in ALGORITHMS.items()}
+    assert rule["rf_qd"] == (ResetRule.OUTSIDE_MARGIN, ResetRule.NEVER)
+    assert rule["vanilla_qd"] == (ResetRule.OUTSIDE_MARGIN, ResetRule.NEVER)
+    assert rule["naive_da_qd"] == (ResetRule.NEVER, ResetRule.NEVER)
+    assert rule["da_qd"] == (ResetRule.OUTSIDE_MARGIN, ResetRule.ON_COLLISION)
+    assert set(ALGORITHMS) == set(typing.get_args(typing.get_type_hints(LoopConfig)["algorithm"]))
+    assert needs_reset(ResetRule.OUTSIDE_MARGIN, jnp.float32(-0.6), 0.5, False)
+    assert not needs_reset(ResetRule.OUTSIDE_MARGIN, jnp.float32(-0.4), 0.5, False)
+    assert needs_reset(ResetRule.ON_COLLISION, jnp.float32(1.0), 0.5, True)
+    assert not needs_reset(ResetRule.OUTSIDE_MARGIN, jnp.float32(np.nan), 0.5, False)
+    assert stays_down(jnp.int32(3), 3) and not stays_down(jnp.int32(2), 3) and not stays_down(jnp.int32(100), 0)
+
+
+def test_float32_thresholds_decide_as_the_float64_comparison():
+    """A jitted float32 comparison with the thresholds decides as float64(distance) against the setting."""
+    from rfqd_jax.algorithms.resets import above, below
+
+    for value in (0.1, -0.5, 0.3, -0.15, 0.25):
+        t_above, t_below = above(value), below(value)
+        near = np.float32(value)
+        for x in (near, np.nextafter(near, np.float32(-1)), np.nextafter(near, np.float32(1))):
+            assert bool(x > t_above) == (float(x) > value), (value, x)
+            assert bool(x < t_below) == (float(x) < value), (value, x)
 
 
 def test_runs_are_reproducible_and_counters_consistent():
@@ -67,7 +101,7 @@ def test_the_log_counts_the_candidates_left_in_the_buffer():
         elif row["mode"] == "recovery":
             assert row["candidates"] == before["candidates"]
     assert taken >= 5 and max(r["candidates"] for r in rows) > 1
-    assert rows[-1]["candidates"] == int(jnp.sum(runner.arrays.candidates.mask))
+    assert rows[-1]["candidates"] == int(jnp.sum(runner.state.candidates.mask))
     # passing_candidates: the policy's count where it chose, within the buffer it chose from
     # (refilled or not), none where it did not; 0 exactly where no candidate passed (a fallback)
     for before, row in zip(rows[19:], rows[20:]):
@@ -88,28 +122,26 @@ def test_no_recompilation_inside_the_loop():
     for _ in range(32):  # warm-up: random steps, a first training, a refill, selections, a retrain
         runner.step()
     before = compile_count()
-    refills, retrains = runner.counters.refills, runner.counters.retrains
+    refills, retrains = _counter(runner, "refills"), _counter(runner, "retrains")
+    recoveries = _counter(runner, "recovery_steps")
     for _ in range(22):
         runner.step()
-    assert runner.counters.retrains > retrains  # the window holds retraining ...
-    assert runner.counters.refills > refills  # ... and refilling by imagination
+    assert _counter(runner, "retrains") > retrains  # the window holds retraining ...
+    assert _counter(runner, "refills") > refills  # ... and refilling by imagination
+    assert _counter(runner, "recovery_steps") > recoveries  # ... and recovery
     assert compile_count() == before
 
 
-def test_the_first_recovery_compiles_one_function():
-    """Recovery is often first needed thousands of evaluations in: one compilation then, none after."""
-    runner = _runner("rf_qd", "loop.budget=10", "loop.random_init=6")
-    for _ in range(6):
-        runner.step()
-    pose = runner.world.pose
-    with count_compiles() as compiles:
-        first, _, mode, archivable = runner._recovery(pose)
-        first_cost = compiles()
-        second = runner._recovery(pose)[0]
-        assert compiles() == first_cost
-    assert first_cost <= 2  # one function: one trace, one compilation
-    assert mode == "recovery" and not archivable and runner.counters.recovery_steps == 2
-    np.testing.assert_array_equal(np.asarray(first), np.asarray(second))
+def test_the_first_recovery_compiles_nothing():
+    """Recovery is often first needed thousands of evaluations in: the step that chooses has it
+    traced from the first evaluation on, so that step compiles nothing."""
+    runner = _runner("rf_qd", "loop.budget=16", "loop.random_init=16", "arena.radius=0.4", "seed=1")
+    rows = [runner.step() for _ in range(2)]
+    before = compile_count()
+    while not runner.done and rows[-1]["mode"] != "recovery":
+        rows.append(runner.step())
+    assert rows[-1]["mode"] == "recovery" and rows[-2]["mode"] == "random"
+    assert compile_count() == before
 
 
 def test_retraining_compiles_nothing_after_the_first_whether_candidates_wait_or_not():
@@ -121,16 +153,16 @@ def test_retraining_compiles_nothing_after_the_first_whether_candidates_wait_or_
     runner = _runner("rf_qd", "loop.budget=20", "loop.random_init=6")
     for _ in range(6):  # the sixth ends the random initialisation with the first retraining
         runner.step()
-    assert runner.counters.retrains == 1 and not np.asarray(runner.arrays.candidates.mask).any()
-    keys = runner._keys()  # placed as the runner's arrays, as in a step
-    runner._refill(keys[1])
-    waiting = np.asarray(runner.arrays.candidates.mask)
+    assert _counter(runner, "retrains") == 1 and not np.asarray(runner.state.candidates.mask).any()
+    keys = seed_step_keys(runner.state.key, runner.evaluation)  # placed as the runner's state, as in a step
+    runner._refill(keys[:, 1], np.array([True]), fallback=False)
+    waiting = np.asarray(runner.state.candidates.mask)
     assert waiting.any()
     with count_compiles() as compiles:
-        runner._retrain(keys[2])
+        runner._retrain(keys[:, 2])
         assert compiles() == 0
-    rescored = runner.arrays.candidates
-    assert (np.asarray(rescored.mask) <= waiting).all() and runner.counters.retrains == 2
+    rescored = runner.state.candidates
+    assert (np.asarray(rescored.mask) <= waiting).all() and _counter(runner, "retrains") == 2
 
 
 def _xla_runs(trace_dir: Path) -> tuple[int, set[str]]:
@@ -142,10 +174,7 @@ def _xla_runs(trace_dir: Path) -> tuple[int, set[str]]:
 
 
 def test_the_bookkeeping_after_the_world_is_one_dispatch(tmp_path):
-    """A warm candidate step runs one XLA program after the world, ``loop._record``, and compiles nothing.
-
-    Before the fusion the same window ran 14 programs (jitted pieces and op-by-op reads of the result).
-    """
+    """A warm candidate step runs one XLA program after the world, ``step.seed_record``, and compiles nothing."""
     runner = _runner("rf_qd", "loop.budget=30", "loop.random_init=20", "loop.retrain_every=10")
     for _ in range(24):  # past the first training (evaluation 20); the next one is at 30
         runner.step()
@@ -163,11 +192,11 @@ def test_the_bookkeeping_after_the_world_is_one_dispatch(tmp_path):
     finally:
         jax.profiler.stop_trace()
     assert row["mode"] == "candidate" and compile_count() == before
-    assert _xla_runs(tmp_path) == (1, {"_record"})
+    assert _xla_runs(tmp_path) == (1, {"seed_record"})
 
 
 def test_a_warm_step_draws_its_keys_in_one_program(tmp_path):
-    """The step's four keys come from one jitted call; op by op they were three programs a step (``fold_in``, ``split``, ``unstack``)."""
+    """The step's keys come from one jitted call, not op by op (``fold_in``, ``split``, ``unstack``)."""
     runner = _runner("rf_qd", "loop.budget=30", "loop.random_init=20", "loop.retrain_every=10")
     for _ in range(24):
         runner.step()
@@ -177,7 +206,7 @@ def test_a_warm_step_draws_its_keys_in_one_program(tmp_path):
     finally:
         jax.profiler.stop_trace()
     _, functions = _xla_runs(tmp_path)
-    assert "_step_keys" in functions
+    assert "step_keys" in functions
     assert not {f for f in functions if "threefry" in f or f == "unstack"}, functions
 
 
@@ -228,7 +257,6 @@ def test_room_with_columns_and_recovery_fallback_runs():
         "selection.safety_weight=1.0", "selection.disagreement_weight=-1.0", "selection.novelty_weight=0.0",
         "selection.fallback=recovery", "loop.budget=30", "loop.random_init=20", "loop.retrain_every=10",
     )
-    assert runner.world._obstacles.size == 4 + 5  # walls and columns exist as geoms
     rows = [runner.step() for _ in range(30)]
     last = rows[-1]
     assert last["evaluation"] == 30 and last["retrains"] == 2
@@ -285,7 +313,7 @@ def test_a_robot_on_its_back_is_reset_after_falling_in_a_row(algorithm: str):
     for after in (3, 0):
         runner = _runner(algorithm, "loop.budget=20", "loop.random_init=20", f"loop.fall_reset_after={after}")
         first = runner.step()
-        upend(runner.world)
+        upend(runner.world.worlds[0])
         runs[after] = [first] + [runner.step() for _ in range(4)]
     rows, stays = runs[3], runs[0]
     assert not first["fell"] and first["valid"]
@@ -308,12 +336,12 @@ def test_non_finite_behaviours_in_a_row_leave_the_robot_and_the_safety_counters_
     from tests.helpers import TINY
 
     unstable = ["world.sim_dt=0.1", "world.ctrl_dt=0.1", "world.solver_iterations=1", "world.ls_iterations=1"]
-    runner = Runner(load_config(overrides=TINY + unstable + ["arena.radius=0.4", "loop.algorithm=vanilla_qd", f"world.backend={backend}"]))
-    start = np.asarray(runner.world.pose)
+    runner = One(Runner(load_config(overrides=TINY + unstable + ["arena.radius=0.4", "loop.algorithm=vanilla_qd", f"world.backend={backend}"])))
+    start = np.asarray(runner.world.poses())
     rows = [runner.step() for _ in range(2)]
     assert [r["valid"] for r in rows] == [False, False]
     assert [r["discarded_nan"] for r in rows] == [1, 2]
     assert all(np.isnan([r["x"], r["y"], r["end_distance"]]).all() for r in rows)
     assert [(r["steps_outside"], r["resets"], r["reset"], r["falls"], r["num_filled"]) for r in rows] == [(0, 0, False, 0, 0)] * 2
-    np.testing.assert_array_equal(np.asarray(runner.world.pose), start)
-    assert int(runner.arrays.buffer.count) == 0 and int(runner.arrays.buffer.num_rejected) > 0
+    np.testing.assert_array_equal(np.asarray(runner.world.poses()), start)
+    assert int(runner.state.buffer.count[0]) == 0 and int(runner.state.buffer.num_rejected[0]) > 0

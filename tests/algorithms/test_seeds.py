@@ -1,6 +1,5 @@
-"""Replications as a batch axis: a batched run of S seeds equals S sequential runs."""
+"""A seed axis: each seed of a runner of S seeds runs as it runs alone (S = 1)."""
 
-from dataclasses import replace
 
 import jax
 import jax.numpy as jnp
@@ -9,22 +8,18 @@ import pytest
 from mujoco import mjx
 
 from rfqd_jax import arenas
-from rfqd_jax.algorithms.loop import Runner
-from rfqd_jax.algorithms.replications import BatchedRunner
-from rfqd_jax.model.seed_training import train_seeds
-from rfqd_jax.seed_axis import stack_trees
+from rfqd_jax.algorithms.runner import Runner
 from rfqd_jax.qd.repertoire import is_filled
+from rfqd_jax.seed_axis import take_seed
 from rfqd_jax.world.seed_worlds import MjxSeedWorlds, MujocoSeedWorlds, _stack_models
-from rfqd_jax.config import ArenaConfig, Config, ControllerConfig, ModelConfig, WorldConfig, load_config
-from rfqd_jax.model.replay_buffer import init_buffer
-from rfqd_jax.model.training import init_model_state, train
+from rfqd_jax.config import ArenaConfig, Config, ControllerConfig, WorldConfig, load_config
 from rfqd_jax.world.scene import build_scene
 from tests.helpers import PINNED_ROOM, SMALL_CIRCLE, TINY, assert_row_matches, compile_count, still_params, tripod_params, upend, upend_mjx
 
 SEEDS = [0, 1]
 EVALUATIONS = 30
-# Predictions of the model: vmapped Adam steps round differently from unbatched ones in the
-# last bit, and Adam's normalised steps carry those bits up; everything else is exact.
+# Predictions of the model: the model's arithmetic may round differently with the number of
+# seeds in the last bit, and Adam's normalised steps carry those bits up; everything else is exact.
 MODEL_FIELDS = {"disagreement": {"rel_tol": 5e-3}}
 BACKEND_TOLERANCE_M = 0.01
 # A room with one seeded column per seed, as in tests/sharding_checks.check_batched_mjx.
@@ -34,9 +29,18 @@ def _config(algorithm: str, *extra: str) -> Config:
     return load_config(overrides=TINY + SMALL_CIRCLE + [f"loop.algorithm={algorithm}", *extra])
 
 
+def _alone(config: Config, seed: int) -> Runner:
+    """A runner of ``seed`` alone (S = 1)."""
+    return Runner(config, [seed])
+
+
+def _without_seed(row: dict) -> dict:
+    return {k: v for k, v in row.items() if k != "seed"}
+
+
 def _sequential(config: Config, seed: int) -> tuple[list[dict], Runner]:
-    runner = Runner(replace(config, seed=seed))
-    return [runner.step() for _ in range(EVALUATIONS)], runner
+    runner = _alone(config, seed)
+    return [_without_seed(runner.step()[0]) for _ in range(EVALUATIONS)], runner
 
 
 def _assert_same_rows(batched: list[list[dict]], sequential: list[list[dict]]) -> None:
@@ -50,17 +54,17 @@ def _assert_same_rows(batched: list[list[dict]], sequential: list[list[dict]]) -
             assert_row_matches(row, expected, MODEL_FIELDS, (evaluation, s))
 
 
-def _assert_same_archives(batched: BatchedRunner, runners: list[Runner]) -> None:
+def _assert_same_archives(batched: Runner, runners: list[Runner]) -> None:
     for s, runner in enumerate(runners):
         for field in ("genotypes", "fitnesses", "descriptors"):
-            expected = np.asarray(getattr(runner.arrays.real, field))
-            np.testing.assert_array_equal(np.asarray(getattr(batched.arrays.real, field)[s]), expected)
+            expected = np.asarray(getattr(runner.state.real, field)[0])
+            np.testing.assert_array_equal(np.asarray(getattr(batched.state.real, field)[s]), expected)
 
 
 def test_rf_qd_batched_equals_sequential_runs():
     config = _config("rf_qd", "arena.beta=0.1")  # recovery starts 0.1 m before the unsafe set
     sequential, runners = zip(*(_sequential(config, s) for s in SEEDS))
-    batched = BatchedRunner(config, SEEDS)
+    batched = Runner(config, SEEDS)
     rows = [batched.step() for _ in range(EVALUATIONS)]
     _assert_same_rows(rows, list(sequential))
     _assert_same_archives(batched, list(runners))
@@ -75,18 +79,18 @@ def test_rf_qd_batched_equals_sequential_runs():
     assert all(r["recovery_steps"] > 0 for r in last)
     assert sorted(r["fallbacks"] > 0 for r in last) == [False, True]  # one seed fell back, one did not
     assert all(r["retrains"] == 4 for r in last)
-    reports = [runner.last_train_report for runner in runners]
+    reports = [runner.last_train_reports[0] for runner in runners]
     assert [(r.epochs, r.best_epoch, r.num_train) for r in batched.last_train_reports] == [
         (r.epochs, r.best_epoch, r.num_train) for r in reports
     ]
 
 
 def test_escapes_of_a_pinned_seed_batched_equal_sequential_runs():
-    """Seed 0 is pinned among its columns (``tests/algorithms/test_loop.py``): its escape gaits, in
+    """Seed 0 is pinned among its columns (``tests/algorithms/test_runner.py``): its escape gaits, in
     the random initialisation and after it, are the sequential run's, beside seed 1's other modes."""
     config = _config("rf_qd", *PINNED_ROOM)
     sequential, runners = zip(*(_sequential(config, s) for s in SEEDS))
-    batched = BatchedRunner(config, SEEDS)
+    batched = Runner(config, SEEDS)
     rows = [batched.step() for _ in range(EVALUATIONS)]
     _assert_same_rows(rows, list(sequential))
     _assert_same_archives(batched, list(runners))
@@ -100,9 +104,9 @@ def test_refill_on_fallback_refills_where_the_run_would_fall_back_and_batched_eq
     """The runs agree with the plain ones up to their first fallback, where they refill instead."""
     plain_config = _config("rf_qd", "arena.beta=0.1")
     config = _config("rf_qd", "arena.beta=0.1", "selection.refill_on_fallback=true")
-    plain, option = Runner(replace(plain_config, seed=0)), Runner(replace(config, seed=0))
+    plain, option = _alone(plain_config, 0), _alone(config, 0)
     for _ in range(EVALUATIONS):
-        a, b = plain.step(), option.step()
+        a, b = plain.step()[0], option.step()[0]
         if a["fallbacks"] > 0:
             break
         assert a == b
@@ -111,7 +115,7 @@ def test_refill_on_fallback_refills_where_the_run_would_fall_back_and_batched_eq
     assert (a["fallback_refills"], b["fallback_refills"]) == (0, 1)
     # the batch axis follows the same per-seed rule
     sequential, runners = zip(*(_sequential(config, s) for s in SEEDS))
-    batched = BatchedRunner(config, SEEDS)
+    batched = Runner(config, SEEDS)
     rows = [batched.step() for _ in range(EVALUATIONS)]
     _assert_same_rows(rows, list(sequential))
     _assert_same_archives(batched, list(runners))
@@ -120,11 +124,10 @@ def test_refill_on_fallback_refills_where_the_run_would_fall_back_and_batched_eq
 def test_vanilla_qd_batched_equals_sequential_runs_bit_for_bit():
     config = _config("vanilla_qd")
     sequential, runners = zip(*(_sequential(config, s) for s in SEEDS))
-    batched = BatchedRunner(config, SEEDS)
+    batched = Runner(config, SEEDS)
     rows = [batched.step() for _ in range(EVALUATIONS)]
     for evaluation, per_seed in enumerate(rows):
-        without_seed = [{k: v for k, v in r.items() if k != "seed"} for r in per_seed]
-        assert without_seed == [seq[evaluation] for seq in sequential]
+        assert [_without_seed(r) for r in per_seed] == [seq[evaluation] for seq in sequential]
     _assert_same_archives(batched, list(runners))
     assert all(r["resets"] > 0 for r in rows[-1])  # each seed was reset, on its own
 
@@ -133,91 +136,39 @@ def test_a_fallen_seed_alone_is_reset_and_batched_equals_sequential_runs():
     """Seed 1's robot is turned onto its back after one gait: it alone is reset after two falls in
     a row; every row equals its sequential run's, bit for bit (Vanilla-QD)."""
     config = _config("vanilla_qd", "loop.fall_reset_after=2")
-    batched = BatchedRunner(config, SEEDS)
-    runners = [Runner(replace(config, seed=s)) for s in SEEDS]
+    batched = Runner(config, SEEDS)
+    runners = [_alone(config, s) for s in SEEDS]
     rows = [batched.step()]
-    sequential = [[runner.step()] for runner in runners]
+    sequential = [[_without_seed(runner.step()[0])] for runner in runners]
     upend(batched.world.worlds[1])
-    upend(runners[1].world)
+    upend(runners[1].world.worlds[0])
     rows += [batched.step() for _ in range(3)]
     for runner, seq in zip(runners, sequential):
-        seq += [runner.step() for _ in range(3)]
+        seq += [_without_seed(runner.step()[0]) for _ in range(3)]
     for evaluation, per_seed in enumerate(rows):
-        assert [{k: v for k, v in r.items() if k != "seed"} for r in per_seed] == [seq[evaluation] for seq in sequential]
+        assert [_without_seed(r) for r in per_seed] == [seq[evaluation] for seq in sequential]
     fallen = [r[1] for r in rows]
     assert [r["fell"] for r in fallen] == [False, True, True, False] and fallen[2]["reset"]
     assert fallen[-1]["fall_resets"] == 1 and rows[-1][0]["falls"] == rows[-1][0]["fall_resets"] == 0
 
 
 def test_no_recompilation_after_warm_up():
-    runner = BatchedRunner(_config("rf_qd"), SEEDS)
+    runner = Runner(_config("rf_qd"), SEEDS)
     for _ in range(16):  # random steps, a first training, refills, selections, a retrain
         runner.step()
     before = compile_count()
-    refills = sum(c.refills for c in runner.counters)
-    retrains = runner.counters[0].retrains
+    refills = int(np.sum(runner.state.counters.refills))
+    retrains = int(runner.state.counters.retrains[0])
     for _ in range(EVALUATIONS - 16):
         runner.step()
-    assert runner.counters[0].retrains > retrains  # the window holds retraining ...
-    assert sum(c.refills for c in runner.counters) > refills  # ... and a refill
+    assert int(runner.state.counters.retrains[0]) > retrains  # the window holds retraining ...
+    assert int(np.sum(runner.state.counters.refills)) > refills  # ... and a refill
     assert compile_count() == before
-
-
-def _synthetic_buffer(num: int, first_index: int, seed: int, learnable: bool):
-    """A buffer of ``num`` (64,) -> (49,) transitions with insertion indices from ``first_index``."""
-    rng = np.random.default_rng(seed)
-    x = rng.normal(size=(num, 64))
-    y = x @ rng.normal(size=(64, 49)) / 8.0 if learnable else rng.normal(size=(num, 49))
-    buffer = init_buffer(256, 1)
-    return buffer.replace(
-        inputs=buffer.inputs.at[:num].set(jnp.asarray(x, jnp.float32)),
-        targets=buffer.targets.at[:num].set(jnp.asarray(y, jnp.float32)),
-        valid=buffer.valid.at[:num].set(True),
-        insertion_index=buffer.insertion_index.at[:num].set(first_index + jnp.arange(num, dtype=jnp.int32)),
-        count=jnp.int32(first_index + num),
-    )
-
-
-def test_train_seeds_stops_each_seed_like_train():
-    """Seeds that stop at different epochs, one without a hold-out set: each as ``train`` alone."""
-    config = ModelConfig(
-        ensemble_size=2, hidden_sizes=(32,), model_step=1, batch_size=32, steps_per_epoch=5, max_epochs=12, patience=2
-    )
-    buffers = [
-        _synthetic_buffer(200, 0, seed=0, learnable=True),  # improves for long
-        _synthetic_buffer(200, 0, seed=1, learnable=False),  # pure noise: stops early
-        _synthetic_buffer(4, 1, seed=2, learnable=True),  # indices 1-4 hash outside the 10% hold-out
-    ]
-    states = [init_model_state(jax.random.key(s), config) for s in range(3)]
-    keys = [jax.random.key(10 + s) for s in range(3)]
-    best, reports = train_seeds(stack_trees(states), stack_trees(buffers), jnp.stack(keys), config)
-    expected = [train(m, b, k, config) for m, b, k in zip(states, buffers, keys)]
-    assert len({r.epochs for r in reports}) > 1
-    assert [r.stopping_set for r in reports] == ["holdout", "holdout", "train"]
-    for s, (state, report) in enumerate(expected):
-        got = reports[s]
-        assert (got.epochs, got.best_epoch, got.num_train, got.num_holdout) == (
-            report.epochs, report.best_epoch, report.num_train, report.num_holdout
-        )
-        np.testing.assert_allclose(got.holdout_mse, report.holdout_mse, rtol=1e-5)
-        np.testing.assert_allclose(got.train_nll, report.train_nll, rtol=1e-5)
-        for a, b in zip(jax.tree_util.tree_leaves(state.params), jax.tree_util.tree_leaves(best.params)):
-            np.testing.assert_allclose(np.asarray(b[s]), np.asarray(a), atol=1e-4)
-
-
-def test_train_seeds_refuses_a_buffer_without_training_data():
-    config = ModelConfig(
-        ensemble_size=2, hidden_sizes=(8,), model_step=1, batch_size=8, steps_per_epoch=1, max_epochs=1
-    )
-    buffers = [_synthetic_buffer(20, 0, seed=0, learnable=True), init_buffer(256, 1)]
-    states = stack_trees([init_model_state(jax.random.key(s), config) for s in range(2)])
-    with pytest.raises(ValueError, match="seed index 1 holds no training transition"):
-        train_seeds(states, stack_trees(buffers), jnp.stack([jax.random.key(0), jax.random.key(1)]), config)
 
 
 def test_seeds_must_be_distinct():
     with pytest.raises(ValueError, match="distinct"):
-        BatchedRunner(_config("rf_qd"), [3, 3])
+        Runner(_config("rf_qd"), [3, 3])
 
 
 @pytest.mark.slow
@@ -251,7 +202,7 @@ def test_mjx_seed_worlds_have_their_own_scene_data_and_resets():
     # the runner drives the same kind of world (room, one seeded column per seed) step by step
     mjx_room = ["world.backend=mjx", "arena.kind=room", "arena.num_columns=1"]
     mjx_room += ["loop.algorithm=vanilla_qd", "loop.random_init=2"]
-    runner = BatchedRunner(load_config(overrides=TINY + mjx_room), SEEDS)
+    runner = Runner(load_config(overrides=TINY + mjx_room), SEEDS)
     assert not np.array_equal(np.asarray(runner.arena.column_centres[0]), np.asarray(runner.arena.column_centres[1]))
     rows = [runner.step() for _ in range(3)]
     assert [r["mode"] for r in rows[-1]] == ["variation", "variation"]
@@ -298,9 +249,11 @@ def test_a_foot_touchdown_splits_nearby_gaits_of_seed_3_by_millimetres():
     genotype change takes the C world (2e-4 to 2.4e-3): it lands on the 7 mm branch (x 5.6 mm
     off), where the C world also ends, to 1e-5 m, for the first of these 1e-5 changes.
     """
-    runner = Runner(replace(_config("vanilla_qd", *ROOM), seed=3))
-    row = runner.step()
-    genotype = np.asarray(runner.arrays.real.genotypes)[np.asarray(is_filled(runner.arrays.real))][0]
+    runner = _alone(_config("vanilla_qd", *ROOM), 3)
+    row = runner.step()[0]
+    real = take_seed(runner.state.real, 0)
+    genotype = np.asarray(real.genotypes)[np.asarray(is_filled(real))][0]
+    world = runner.world.worlds[0]
     amplitudes = np.zeros(36, np.float32)
     amplitudes[0::3] = 1.0  # amplitudes only: the phases and duties stay on their samples
     directions = amplitudes * np.random.default_rng(0).standard_normal((8, 36)).astype(np.float32)
@@ -308,8 +261,8 @@ def test_a_foot_touchdown_splits_nearby_gaits_of_seed_3_by_millimetres():
     for scale in (1e-6, 1e-5):
         ends = []
         for direction in directions:
-            runner.world.reset()
-            result = runner.world.execute(jnp.asarray(genotype + np.float32(scale) * direction))
+            world.reset()
+            result = world.execute(jnp.asarray(genotype + np.float32(scale) * direction))
             ends.append(np.asarray(result.end_pose[:2]))
         moved[scale] = np.linalg.norm(np.array(ends) - [row["x"], row["y"]], axis=1)
     assert moved[1e-6].max() < 1e-5  # continuous nearby ...
