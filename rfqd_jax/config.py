@@ -32,7 +32,7 @@ def _rng(lo: float | None, hi: float | None, default: Any) -> Any:
 
 @dataclass(frozen=True)
 class WorldConfig:
-    """How one behaviour is executed and which simulator runs the sequential loop."""
+    """How one behaviour is executed and which simulator runs the reset-free loop."""
 
     backend: Literal["mujoco", "mjx"] = "mujoco"
     settle_s: float = _rng(0.0, 10.0, 0.5)
@@ -189,7 +189,7 @@ class SelectionConfig:
 
 @dataclass(frozen=True)
 class LoopConfig:
-    """The sequential reset-free loop and its bookkeeping."""
+    """The reset-free loop and its bookkeeping."""
 
     algorithm: Literal["rf_qd", "da_qd", "naive_da_qd", "vanilla_qd"] = "rf_qd"
     budget: int = _rng(1, 10_000_000, 10_000)

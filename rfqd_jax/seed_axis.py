@@ -1,4 +1,4 @@
-"""Pytree helpers over a leading seed axis (batched replications)."""
+"""Pytree helpers over a leading seed axis (the S runs of a runner)."""
 
 from __future__ import annotations
 

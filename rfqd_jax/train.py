@@ -26,7 +26,7 @@ files are). Exit status: 0 done, 2 a config or run-directory error, 130 stopped 
 
 ``--seeds SPEC`` (e.g. ``0-9`` or ``0,3,7``) runs those seeds in one process (one
 :class:`~rfqd_jax.algorithms.runner.Runner` steps all of them together): seed ``s`` writes the
-files of a sequential run of ``seed=s`` to ``RUN_DIR/seed<s>/``; ``RUN_DIR`` holds the
+files of a run of ``seed=s`` alone to ``RUN_DIR/seed<s>/``; ``RUN_DIR`` holds the
 shared ``config.yaml``, ``seeds.yaml`` and one ``checkpoints/`` for all seeds.
 ``--resume RUN_DIR`` continues such a run too (its seeds are read from ``seeds.yaml``).
 """

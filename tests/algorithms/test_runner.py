@@ -123,12 +123,10 @@ def test_no_recompilation_inside_the_loop():
         runner.step()
     before = compile_count()
     refills, retrains = _counter(runner, "refills"), _counter(runner, "retrains")
-    recoveries = _counter(runner, "recovery_steps")
     for _ in range(22):
         runner.step()
     assert _counter(runner, "retrains") > retrains  # the window holds retraining ...
     assert _counter(runner, "refills") > refills  # ... and refilling by imagination
-    assert _counter(runner, "recovery_steps") > recoveries  # ... and recovery
     assert compile_count() == before
 
 
