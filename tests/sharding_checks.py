@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rfqd_jax.algorithms.imagined_qd import ImaginationSetup, imagined_repertoire, predict
-from rfqd_jax.algorithms import step
+from rfqd_jax.algorithms import seed_step
 from rfqd_jax.algorithms.runner import Runner
 from rfqd_jax.seed_axis import take_seed
 from rfqd_jax.config import Config, ConfigError, load_config
@@ -187,7 +187,7 @@ def check_single_mjx() -> None:
     # after the 8 random gaits a refill, and the first step after them may be a recovery move:
     # under jax 0.11.2 the 8th gait ends 0.097 m inside the border, within arena.beta = 0.1 of it
     assert modes[:8] == ["random"] * 8 and "candidate" in modes[8:] and int(runner.state.counters.refills[0]) >= 1
-    assert compilations(step.seed_record) == 1
+    assert compilations(seed_step.seed_record) == 1
     assert runner.state.real.genotypes.sharding == first_device()
     assert all(math.isfinite(r["x"]) for r in rows)
 

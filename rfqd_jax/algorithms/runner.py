@@ -3,7 +3,7 @@
 :class:`Runner` holds S runs of one config that differ only in their seed (a single run is
 S = 1): their states stacked on a leading seed axis, their arenas and their robots. One
 :meth:`Runner.step` executes one real evaluation for every run: the jitted step of
-:mod:`rfqd_jax.algorithms.step` chooses each run's behaviour, the world executes all of them
+:mod:`rfqd_jax.algorithms.seed_step` chooses each run's behaviour, the world executes all of them
 (:mod:`rfqd_jax.world.seed_worlds`: one call for the S robots), the jitted step records the
 outcomes, and every ``loop.retrain_every`` evaluations the models are retrained. Python
 holds only this loop and the few host reads that decide whether to run imagination at all
@@ -31,15 +31,8 @@ from rfqd_jax import arenas
 from rfqd_jax.algorithms.imagined_qd import ImaginationSetup
 from rfqd_jax.algorithms.rows import log_rows
 from rfqd_jax.algorithms.run_state import RunState, init_run_states, seed_step_keys
-from rfqd_jax.algorithms.step import (
-    Choice,
-    StepSetup,
-    seed_choose,
-    seed_plan,
-    seed_record,
-    seed_refill,
-    seed_rescore,
-)
+from rfqd_jax.algorithms.seed_step import seed_choose, seed_plan, seed_record, seed_refill, seed_rescore
+from rfqd_jax.algorithms.step import Choice, StepSetup
 from rfqd_jax.algorithms.variants import Choosing
 from rfqd_jax.config import Config, ConfigError
 from rfqd_jax.model.seed_training import train_seeds

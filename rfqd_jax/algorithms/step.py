@@ -5,8 +5,8 @@ need a refill?), :func:`refill` (QD in imagination, only for the runs that need 
 :func:`choose` (the behaviour to execute), the world, then :func:`record` (archive, replay
 buffer, counters, the reset rule). Each takes and returns one run's state
 (:class:`~rfqd_jax.algorithms.run_state.RunState`) with no Python branch on its values; the
-runner (:mod:`rfqd_jax.algorithms.runner`) calls them through the jitted ``seed_*`` functions
-below, which map them over the leading seed axis of S runs. What the algorithm is
+runner (:mod:`rfqd_jax.algorithms.runner`) calls them through the jitted functions of
+:mod:`rfqd_jax.algorithms.seed_step`, which map them over the leading seed axis of S runs. What the algorithm is
 (:mod:`rfqd_jax.algorithms.variants`) is static: it decides which options are traced at all.
 
 How a run chooses, in order (``initialising``: fewer than ``loop.random_init`` evaluations):
@@ -29,7 +29,6 @@ the same whatever runs beside it.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import partial
 
 import flax.struct
 import jax
@@ -46,7 +45,6 @@ from rfqd_jax.controller import NUM_PARAMS
 from rfqd_jax.model.replay_buffer import add_trajectory
 from rfqd_jax.model.training import ModelState
 from rfqd_jax.qd.map_elites import ask
-from rfqd_jax.qd.metrics import archive_stats
 from rfqd_jax.qd.repertoire import AddStatus, Repertoire, add, is_filled
 from rfqd_jax.seed_axis import tree_where
 from rfqd_jax.selection.policy import SelectionParams
@@ -284,42 +282,3 @@ def rescore(state: RunState, model_state: ModelState, setup: StepSetup) -> RunSt
     return state.replace(
         model_state=model_state, candidates=tree_where(jnp.any(cand.mask), new, cand), counters=state.counters.add(retrains=1)
     )
-
-
-def _summary(real: Repertoire) -> dict[str, Array]:
-    """The archive's () ``qd_score``, ``coverage``, ``num_filled`` and ``max_fitness`` for the log."""
-    stats = archive_stats(real)
-    return {"qd_score": stats.qd_score, "coverage": stats.coverage, "num_filled": stats.num_filled, "max_fitness": stats.max_fitness}
-
-
-seed_plan = jax.jit(jax.vmap(plan, in_axes=(0, 0, 0, None, None)), static_argnames="setup")
-""":func:`plan` for S runs: states, poses (S, 3) and arenas with a seed axis, ``initialising`` () shared."""
-
-
-@partial(jax.jit, static_argnames=("setup", "fallback"))
-def seed_refill(keys: PRNGKey, state: RunState, needed: Array, setup: StepSetup, fallback: bool) -> tuple[RunState, Array]:
-    """:func:`refill` for S runs with (S,) keys and ``needed``; the runs not in need keep their state."""
-    return jax.vmap(lambda k, s, n: refill(k, s, n, setup, fallback))(keys, state, needed)
-
-
-seed_choose = jax.jit(jax.vmap(choose, in_axes=(0, 0, 0, 0, None, 0, None, None)), static_argnames="setup")
-""":func:`choose` for S runs (``selection`` and ``initialising`` shared)."""
-
-
-@partial(jax.jit, static_argnames="setup", donate_argnums=0)
-def seed_record(
-    state: RunState, choice: Choice, result: BehaviourResult, arena: arenas.Arena, setup: StepSetup
-) -> tuple[RunState, dict[str, Array]]:
-    """:func:`record` for S runs, each run's archive summary, buffer count and counters, in one dispatch.
-
-    The summaries are computed run by run (``lax.map``): a vmapped sum over the cells would
-    round differently from a single run's. ``state`` is donated: the replay buffers and
-    archives are updated in place.
-    """
-    state, out = jax.vmap(lambda s, c, r, a: record(s, c, r, a, setup))(state, choice, result, arena)
-    summary = jax.lax.map(_summary, state.real)
-    return state, {**out, **summary, "candidates": jnp.sum(state.candidates.mask, axis=1), "counters": state.counters}
-
-
-seed_rescore = jax.jit(jax.vmap(rescore, in_axes=(0, 0, None)), static_argnames="setup")
-""":func:`rescore` for S runs."""

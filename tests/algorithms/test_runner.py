@@ -172,7 +172,7 @@ def _xla_runs(trace_dir: Path) -> tuple[int, set[str]]:
 
 
 def test_the_bookkeeping_after_the_world_is_one_dispatch(tmp_path):
-    """A warm candidate step runs one XLA program after the world, ``step.seed_record``, and compiles nothing."""
+    """A warm candidate step runs one XLA program after the world, ``seed_step.seed_record``, and compiles nothing."""
     runner = _runner("rf_qd", "loop.budget=30", "loop.random_init=20", "loop.retrain_every=10")
     for _ in range(24):  # past the first training (evaluation 20); the next one is at 30
         runner.step()
