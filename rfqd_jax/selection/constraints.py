@@ -79,8 +79,24 @@ def gradient_contextual(s: Array, s_next: Array, eps_s: Array, eps_next: Array, 
 
 
 def soft(s: Array, s_next: Array, eps_s: Array, eps_next: Array, grad_s: Array) -> Array:
-    """Soft constraint: no hard filter; safety enters the prioritisation score instead."""
+    """Soft constraint: no hard filter; safety enters the prioritisation score instead (:func:`safety_weight`)."""
     return jnp.ones(eps_next.shape, bool)
+
+
+SOFT_SAFETY_WEIGHT = 1.0
+"""The soft constraint's safety term: its weight in the score when the configured safety weight is 0.
+
+Safety in the score is all that makes ``soft`` differ from ``none``, so a zero weight (the
+``novelty``, ``high_disagreement`` and ``low_disagreement`` prioritisations) would silently
+turn it off."""
+
+
+def safety_weight(name: str, configured: float) -> float:
+    """The safety weight the prioritisation uses under constraint ``name``, given the ``configured`` one.
+
+    :data:`SOFT_SAFETY_WEIGHT` for ``soft`` where ``configured`` is 0; ``configured`` otherwise.
+    """
+    return SOFT_SAFETY_WEIGHT if name == "soft" and configured == 0 else configured
 
 
 CONSTRAINTS: dict[str, Constraint] = {

@@ -28,10 +28,8 @@ import flax.struct
 import jax.numpy as jnp
 
 from rfqd_jax.config import SelectionConfig
+from rfqd_jax.selection.constraints import safety_weight
 from rfqd_jax.types import Array
-
-SOFT_SAFETY_WEIGHT = 1.0
-"""Safety weight used by the soft constraint when the configured one is 0."""
 
 
 @flax.struct.dataclass
@@ -44,16 +42,9 @@ class PriorityWeights:
 
     @classmethod
     def from_config(cls, config: SelectionConfig) -> PriorityWeights:
-        """Weights of ``config``; the soft constraint with ``safety_weight == 0`` gets :data:`SOFT_SAFETY_WEIGHT`.
-
-        Safety is the only thing that makes "soft" differ from "none", so a zero safety
-        weight there would silently disable it.
-        """
-        safety = config.safety_weight
-        if config.constraint == "soft" and safety == 0:
-            safety = SOFT_SAFETY_WEIGHT
+        """Weights of ``config``, with the safety term its constraint adds (:func:`~rfqd_jax.selection.constraints.safety_weight`)."""
         return cls(
-            safety=jnp.float32(safety),
+            safety=jnp.float32(safety_weight(config.constraint, config.safety_weight)),
             disagreement=jnp.float32(config.disagreement_weight),
             novelty=jnp.float32(config.novelty_weight),
         )

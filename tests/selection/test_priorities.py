@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from rfqd_jax.config import SelectionConfig
-from rfqd_jax.selection.priorities import SOFT_SAFETY_WEIGHT, PriorityWeights, min_max, score
+from rfqd_jax.selection.constraints import SOFT_SAFETY_WEIGHT
+from rfqd_jax.selection.priorities import PriorityWeights, min_max, score
 
 score_jit = jax.jit(score)
 
