@@ -167,7 +167,17 @@ class ImaginationConfig:
 
 @dataclass(frozen=True)
 class SelectionConfig:
-    """Behaviour selection policy: safety constraint, prioritisation weights, fallback."""
+    """Behaviour selection policy: safety constraint, prioritisation weights, fallback.
+
+    ``priority`` is a key of the config but not a field: a name of
+    :data:`rfqd_jax.selection.prioritisations.PRIORITISATIONS` (``novelty``, ``safety``,
+    ``safety_low_disagreement``, ...) stands for the three ``*_weight`` keys set to that
+    prioritisation's weights, and the config holds the weights. Within one source (a file, or
+    the overrides) a weight key given beside a name must be the name's weight, or it is
+    refused, naming both; a later source replaces keys as usual (:func:`load_config`).
+    ``custom``, or no ``priority``, leaves the weights to the ``*_weight`` keys, whose defaults
+    are ``novelty``'s.
+    """
 
     constraint: Literal[
         "none", "minimal", "contextual", "gradient_minimal", "gradient_contextual", "soft"
@@ -185,6 +195,41 @@ class SelectionConfig:
     # do not hold for a robot in contact, and recovery moves are never archived, so a pinned robot
     # would repeat the same failing one (false: paper Algorithm 1's recovery alone)
     escape_contact: bool = True
+
+    @staticmethod
+    def _shorthands() -> dict[str, tuple[str, tuple[str, ...]]]:
+        """The keys that set other keys instead of being stored: name -> (value when absent, allowed values)."""
+        # imported here: rfqd_jax.selection imports this module
+        from rfqd_jax.selection.prioritisations import CUSTOM, PRIORITISATIONS
+
+        return {"priority": (CUSTOM, (*PRIORITISATIONS, CUSTOM))}
+
+    @staticmethod
+    def _expand(data: dict[str, Any], prefix: str) -> dict[str, Any]:
+        """``data`` (this section's mapping, of one source) with a ``priority`` name replaced by its three weights.
+
+        Raises:
+            ConfigError: an unknown name, or a weight key given beside a name with another value.
+        """
+        if "priority" not in data:
+            return data
+        from rfqd_jax.selection.prioritisations import CUSTOM, PRIORITISATIONS
+
+        section = f"{prefix}." if prefix else ""
+        out = dict(data)
+        name = out.pop("priority")
+        if name == CUSTOM:
+            return out
+        if not isinstance(name, str) or name not in PRIORITISATIONS:
+            raise _not_allowed(f"{section}priority", name, (*PRIORITISATIONS, CUSTOM))
+        for key, weight in PRIORITISATIONS[name].settings().items():
+            if key in out and (given := _coerce(out[key], float, f"{section}{key}")) != weight:
+                raise ConfigError(
+                    f"{section}{key}: {given!r} contradicts {section}priority={name}, whose {key} is {weight!r}; "
+                    f"allowed: {weight!r} beside the name, or the weights without it"
+                )
+            out[key] = weight
+        return out
 
 
 @dataclass(frozen=True)
@@ -256,7 +301,7 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
     if origin is Literal:
         allowed = typing.get_args(tp)
         if value not in allowed:
-            raise ConfigError(f"{key}: {value!r} is not allowed; allowed values: {', '.join(map(str, allowed))}")
+            raise _not_allowed(key, value, allowed)
         return value
     if origin is tuple:
         args = typing.get_args(tp)
@@ -305,6 +350,13 @@ def _number(value: Any) -> Any:
     return value
 
 
+def _not_allowed(key: str, value: Any, allowed: tuple[str, ...]) -> ConfigError:
+    """The error for ``value`` of choice key ``key`` not among ``allowed``, naming the closest one."""
+    close = difflib.get_close_matches(str(value), allowed, n=1)
+    hint = f" (did you mean {close[0]}?)" if close else ""
+    return ConfigError(f"{key}: {value!r} is not allowed{hint}; allowed values: {', '.join(map(str, allowed))}")
+
+
 def _unknown_key(key: str, name: str, allowed: list[str]) -> ConfigError:
     """The error for key ``name`` (dotted ``key``) not among ``allowed``, naming the closest allowed key
     (or, for a key of another section, that section's)."""
@@ -318,6 +370,12 @@ def _unknown_key(key: str, name: str, allowed: list[str]) -> ConfigError:
     return ConfigError(f"{key}: unknown key{hint}; allowed keys here: {', '.join(allowed)}")
 
 
+def _shorthands(cls: type) -> dict[str, tuple[str, tuple[str, ...]]]:
+    """The keys of section ``cls`` that set other keys instead of being stored (``selection.priority``)."""
+    shorthands = getattr(cls, "_shorthands", None)
+    return shorthands() if shorthands is not None else {}
+
+
 def _build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
@@ -325,7 +383,7 @@ def _build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
     for name, value in data.items():
         key = f"{prefix}.{name}" if prefix else str(name)
         if name not in fields:
-            raise _unknown_key(key, name, list(fields))
+            raise _unknown_key(key, name, [*_shorthands(cls), *fields])
         converted = _coerce(value, hints[name], key)
         lo, hi = fields[name].metadata.get("range", (None, None))
         # a tuple's range applies to each of its values
@@ -406,15 +464,39 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
 
 
 def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> Config:
-    """Build a validated :class:`Config` from an optional YAML file plus ``KEY=VALUE`` overrides."""
-    data = read_yaml(path) if path is not None else {}
-    data = _merge(data, parse_overrides(overrides or []))
+    """Build a validated :class:`Config` from an optional YAML file plus ``KEY=VALUE`` overrides.
+
+    Each source's shorthand keys are expanded before the overrides replace the file's keys
+    (:func:`expand_shorthands`): ``selection.priority=safety`` on the command line replaces the
+    three weights a file sets, and a weight given on the command line replaces that one weight
+    of the prioritisation a file names.
+    """
+    data = expand_shorthands(read_yaml(path)) if path is not None else {}
+    data = _merge(data, expand_shorthands(parse_overrides(overrides or [])))
     return config_from_dict(data)
 
 
+def expand_shorthands(data: dict[str, Any]) -> dict[str, Any]:
+    """A nested mapping of one source with every key that sets others replaced by the keys it sets.
+
+    ``selection.priority`` becomes the three ``selection.*_weight`` keys of its prioritisation
+    (:class:`SelectionConfig`); a mapping without such keys is returned as it is.
+
+    Raises:
+        ConfigError: an unknown name, or a key it sets given beside it with another value.
+    """
+    sections = typing.get_type_hints(Config)
+    out = dict(data)
+    for name, value in data.items():
+        expand = getattr(sections.get(name), "_expand", None)
+        if expand is not None and isinstance(value, dict):
+            out[name] = expand(value, name)
+    return out
+
+
 def config_from_dict(data: dict[str, Any]) -> Config:
-    """Validate a nested mapping into a :class:`Config`."""
-    return _build(Config, data)
+    """Validate a nested mapping into a :class:`Config` (its shorthand keys expanded, :func:`expand_shorthands`)."""
+    return _build(Config, expand_shorthands(data))
 
 
 def config_to_dict(config: Any) -> dict[str, Any]:
@@ -462,12 +544,14 @@ def _shown(value: Any) -> str:
 
 def describe_schema(width: int = 100) -> str:
     """The config sections and their keys with defaults (a choice key's allowed values after it), one
-    wrapped block per section: the ``--help`` of the CLI, generated from the dataclasses."""
+    wrapped block per section: the ``--help`` of the CLI, generated from the dataclasses. A key that
+    sets others (``selection.priority``) comes first in its section, with the value its absence means."""
     sections = typing.get_type_hints(Config)
     lines = []
     for section, keys in schema_keys().items():
         hints = typing.get_type_hints(sections[section]) if section else {}
-        items = []
+        shorthands = _shorthands(sections[section]) if section else {}
+        items = [f"{name}={absent} ({'|'.join(choices)})" for name, (absent, choices) in shorthands.items()]
         for name, default in keys.items():
             hint = hints.get(name)
             choices = typing.get_args(hint) if typing.get_origin(hint) is Literal else ()

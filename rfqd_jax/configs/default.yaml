@@ -24,4 +24,4 @@ imagination:
   candidate_capacity: 64
 selection:
   constraint: gradient_contextual
-  novelty_weight: 1.0
+  priority: novelty  # the paper's prioritisations by name: rfqd_jax/selection/prioritisations.py

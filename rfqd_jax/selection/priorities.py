@@ -19,7 +19,8 @@ its safety term over [0, 1]). A term that is constant over the valid candidates 
 a single valid candidate) contributes 0.
 
 A positive weight prefers high values, a negative weight low ones (e.g. the paper's
-low-disagreement prioritisation is ``disagreement_weight < 0``).
+low-disagreement prioritisation is ``disagreement_weight < 0``). The paper's prioritisations
+are named in :mod:`rfqd_jax.selection.prioritisations` (``selection.priority``).
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from rfqd_jax.arenas import build_arena
-from rfqd_jax.config import ArenaConfig, SelectionConfig
+from rfqd_jax.config import ArenaConfig, SelectionConfig, load_config
 from rfqd_jax.selection.policy import CandidateView, SelectionParams, remove, select
 from tests.helpers import compilations
 
@@ -196,3 +196,41 @@ def test_select_matches_a_numpy_reference_on_random_buffers(constraint):
         assert (int(sel.index), bool(sel.fallback)) == expected
         fallbacks += expected[1]
     assert fallbacks < 20
+
+
+@pytest.mark.parametrize("constraint", ["minimal", "gradient_contextual", "soft"])
+def test_a_prioritisation_by_name_selects_as_its_weights(constraint):
+    """Each ``selection.priority`` name picks, on the random buffers above, what its weights pick
+    (bit for bit: same slot, same score) and what the NumPy reference derives from those weights."""
+    paper = {
+        "novelty": (0.0, 0.0, 1.0),
+        "high_disagreement": (0.0, 1.0, 0.0),
+        "low_disagreement": (0.0, -1.0, 0.0),
+        "safety": (1.0, 0.0, 0.0),
+        "safety_low_disagreement": (1.0, -1.0, 0.0),
+    }
+    rng = np.random.default_rng(11)
+    picks = []
+    for _ in range(8):
+        r, a = rng.uniform(0.2, 1.9), rng.uniform(-np.pi, np.pi)
+        pose = np.array([r * np.cos(a), r * np.sin(a), rng.uniform(-np.pi, np.pi)], np.float32)
+        local = rng.uniform(-0.8, 0.8, size=(32, 3)).astype(np.float32)
+        novelty, disagreement = rng.uniform(size=32).astype(np.float32), rng.uniform(size=32).astype(np.float32)
+        mask = rng.uniform(size=32) < 0.7
+        view = _view(local, novelty, disagreement, mask)
+        chosen = []
+        for name, (safety, dis, nov) in paper.items():
+            by_name = SelectionParams.from_config(
+                load_config(overrides=[f"selection.constraint={constraint}", f"selection.priority={name}"]).selection, 0.1
+            )
+            by_weights = _params(constraint, 0.1, safety_weight=safety, disagreement_weight=dis, novelty_weight=nov)
+            named, weighted = select(jnp.asarray(pose), view, CIRCLE, by_name), select(jnp.asarray(pose), view, CIRCLE, by_weights)
+            assert int(named.index) == int(weighted.index) and bool(named.fallback) == bool(weighted.fallback)
+            np.testing.assert_array_equal(np.asarray(named.score), np.asarray(weighted.score))
+            effective = (float(by_name.weights.safety), dis, nov)  # soft adds safety where it is 0
+            reference = _reference_select(pose.astype(np.float64), local, novelty, disagreement, mask, constraint, effective, 0.1)
+            assert (int(named.index), bool(named.fallback)) == reference
+            chosen.append(int(named.index))
+        picks.append(chosen)
+    # the names do choose differently: on most buffers at least three distinct slots among the five
+    assert sum(len(set(c)) >= 3 for c in picks) >= 6, picks
