@@ -25,7 +25,13 @@ import numpy as np  # noqa: E402
 from common import CONFIGS, add_subset, arguments, curve, finals, mean_std, median_band, run_grid, write_table  # noqa: E402
 
 EMITTERS = ("iso_line_dd", "cma_max_disagreement", "cma_min_disagreement", "cma_random_direction")
-PRIORITIES = {"novelty": (0.0, 1.0), "high_disagreement": (1.0, 0.0), "low_disagreement": (-1.0, 0.0)}  # (disagreement, novelty)
+PRIORITIES = ("novelty", "high_disagreement", "low_disagreement")
+"""The figure's prioritisations: names of ``selection.priority`` (rfqd_jax/selection/prioritisations.py)."""
+
+
+def _overrides(emitter: str, priority: str) -> list[str]:
+    """The settings of one run of the figure: the emitter in imagination and the prioritisation."""
+    return [f"imagination.emitter={emitter}", f"selection.priority={priority}"]
 
 
 def _moving_mean(values: np.ndarray, valid: np.ndarray, window: int) -> np.ndarray:
@@ -43,11 +49,7 @@ def main() -> None:
     args = arguments(
         __doc__.split("\n\n")[0], default_budget=10_000, extra=lambda parser: add_subset(parser, "--priorities", PRIORITIES, "prioritisation")
     )
-    variants = {
-        f"{e}-{p}": [f"imagination.emitter={e}", f"selection.disagreement_weight={PRIORITIES[p][0]}", f"selection.novelty_weight={PRIORITIES[p][1]}"]
-        for e in EMITTERS
-        for p in args.priorities
-    }
+    variants = {f"{e}-{p}": _overrides(e, p) for e in EMITTERS for p in args.priorities}
     runs = run_grid(CONFIGS / "emitters.yaml", variants, args)
     fig, axes = plt.subplots(3, len(args.priorities), figsize=(4 * len(args.priorities), 9), squeeze=False)
     lines = [

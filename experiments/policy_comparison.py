@@ -32,13 +32,8 @@ import numpy as np  # noqa: E402
 from common import CONFIGS, add_subset, arguments, exits_after_fallback, finals, mean_std, run_grid, write_table  # noqa: E402
 
 CONSTRAINTS = ("minimal", "contextual", "gradient_minimal", "gradient_contextual", "soft")
-PRIORITIES = {  # (safety, disagreement, novelty) weights
-    "novelty": (0.0, 0.0, 1.0),
-    "high_disagreement": (0.0, 1.0, 0.0),
-    "low_disagreement": (0.0, -1.0, 0.0),
-    "safety": (1.0, 0.0, 0.0),
-    "safety_low_disagreement": (1.0, -1.0, 0.0),
-}
+PRIORITIES = ("novelty", "high_disagreement", "low_disagreement", "safety", "safety_low_disagreement")
+"""The figure's prioritisations: names of ``selection.priority`` (rfqd_jax/selection/prioritisations.py)."""
 KEYS = ("coverage", "recovery_steps", "steps_outside", "fallbacks")
 """The per-seed values of each configuration at the budget that every CSV of this script holds."""
 LATER_KEYS = ("exits_after_fallback", "refills", "fallback_refills", "qd_score")
@@ -62,7 +57,7 @@ def main() -> None:
         values = read_tables(args.from_csv, chosen, args.seeds)
         args.results.mkdir(parents=True, exist_ok=True)
     else:
-        variants = {f"{c}-{p}": _overrides(c, *PRIORITIES[p]) for c, p in chosen}
+        variants = {f"{c}-{p}": _overrides(c, p) for c, p in chosen}
         runs = run_grid(CONFIGS / "policy_comparison.yaml", variants, args)
         values = {(c, p): _values(runs[f"{c}-{p}"], args.budget) for c, p in chosen}
     write_results(args, values)
@@ -75,12 +70,9 @@ def _values(runs: list[Path], budget: int) -> dict[str, np.ndarray]:
     return values
 
 
-def _overrides(constraint: str, safety: float, disagreement: float, novelty: float) -> list[str]:
+def _overrides(constraint: str, priority: str) -> list[str]:
     """The selection settings of one configuration of the grid."""
-    return [
-        f"selection.constraint={constraint}", f"selection.safety_weight={safety}",
-        f"selection.disagreement_weight={disagreement}", f"selection.novelty_weight={novelty}",
-    ]
+    return [f"selection.constraint={constraint}", f"selection.priority={priority}"]
 
 
 def read_tables(paths: list[Path], chosen: list[tuple[str, str]], seeds: int) -> dict[tuple[str, str], dict[str, np.ndarray]]:

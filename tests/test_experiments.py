@@ -111,6 +111,30 @@ def test_a_subset_flag_keeps_the_order_given_and_each_name_once(monkeypatch, cap
     assert "no such constraint hard; allowed: minimal, soft, contextual" in capsys.readouterr().err
 
 
+def test_the_scripts_name_the_papers_prioritisations_with_the_weights_their_runs_always_had(monkeypatch):
+    """Each variant's ``selection.priority`` sets the weights the variants had before the names, so the
+    run directories of earlier sweeps hold the same config (and resume)."""
+    from rfqd_jax.config import load_config
+
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    import emitters
+    import policy_comparison
+
+    weights = {  # (safety, disagreement, novelty)
+        "novelty": (0.0, 0.0, 1.0), "high_disagreement": (0.0, 1.0, 0.0), "low_disagreement": (0.0, -1.0, 0.0),
+        "safety": (1.0, 0.0, 0.0), "safety_low_disagreement": (1.0, -1.0, 0.0),
+    }
+    assert policy_comparison.PRIORITIES == tuple(weights) and emitters.PRIORITIES == tuple(weights)[:3]
+    configs = EXPERIMENTS / "configs"
+    for script, first in [(policy_comparison, "soft"), (emitters, "cma_max_disagreement")]:
+        for name in script.PRIORITIES:
+            selection = load_config(configs / f"{script.__name__}.yaml", script._overrides(first, name)).selection
+            assert (selection.safety_weight, selection.disagreement_weight, selection.novelty_weight) == weights[name]
+    for config, name in [("table1", "novelty"), ("rooms", "safety_low_disagreement"), ("policy_comparison", "novelty")]:
+        selection = load_config(configs / f"{config}.yaml").selection
+        assert (selection.safety_weight, selection.disagreement_weight, selection.novelty_weight) == weights[name]
+
+
 def test_the_pool_takes_the_runs_seed_by_seed_across_variants(tmp_path, monkeypatch):
     """``run_grid`` hands seed 0 of every variant to the pool before any seed 1 (batched jobs per variant)."""
     import argparse

@@ -1,5 +1,5 @@
 # Paper section 5.2 / fig:policy_comparison: every constraint x prioritisation on the circle arena.
-# experiments/policy_comparison.py sets selection.constraint and the weights per variant.
+# experiments/policy_comparison.py sets selection.constraint and selection.priority per variant.
 world:
   backend: mujoco
 arena:

@@ -26,6 +26,4 @@ imagination:
 selection:
   # the paper's safety-focused configuration: minimal constraint, safety and low disagreement equally weighted
   constraint: minimal
-  safety_weight: 1.0
-  disagreement_weight: -1.0
-  novelty_weight: 0.0
+  priority: safety_low_disagreement

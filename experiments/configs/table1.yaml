@@ -22,6 +22,4 @@ imagination:
   candidate_capacity: 512
 selection:
   constraint: gradient_contextual
-  safety_weight: 0.0
-  disagreement_weight: 0.0
-  novelty_weight: 1.0
+  priority: novelty
