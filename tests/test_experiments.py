@@ -111,9 +111,9 @@ def test_a_subset_flag_keeps_the_order_given_and_each_name_once(monkeypatch, cap
     assert "no such constraint hard; allowed: minimal, soft, contextual" in capsys.readouterr().err
 
 
-def test_the_scripts_name_the_papers_prioritisations_with_the_weights_their_runs_always_had(monkeypatch):
-    """Each variant's ``selection.priority`` sets the weights the variants had before the names, so the
-    run directories of earlier sweeps hold the same config (and resume)."""
+def test_the_scripts_name_the_papers_prioritisations_and_their_runs_get_its_weights(monkeypatch):
+    """Each variant's ``selection.priority`` resolves to the weights written out below, the ones the
+    sweeps' run directories hold (so they are read and resumed as the same config)."""
     from rfqd_jax.config import load_config
 
     monkeypatch.syspath_prepend(str(EXPERIMENTS))

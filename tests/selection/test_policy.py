@@ -224,7 +224,8 @@ def test_a_prioritisation_by_name_selects_as_its_weights(constraint):
                 load_config(overrides=[f"selection.constraint={constraint}", f"selection.priority={name}"]).selection, 0.1
             )
             by_weights = _params(constraint, 0.1, safety_weight=safety, disagreement_weight=dis, novelty_weight=nov)
-            named, weighted = select(jnp.asarray(pose), view, CIRCLE, by_name), select(jnp.asarray(pose), view, CIRCLE, by_weights)
+            named = select(jnp.asarray(pose), view, CIRCLE, by_name)
+            weighted = select(jnp.asarray(pose), view, CIRCLE, by_weights)
             assert int(named.index) == int(weighted.index) and bool(named.fallback) == bool(weighted.fallback)
             np.testing.assert_array_equal(np.asarray(named.score), np.asarray(weighted.score))
             effective = (float(by_name.weights.safety), dis, nov)  # soft adds safety where it is 0

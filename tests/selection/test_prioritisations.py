@@ -17,7 +17,7 @@ PAPER = {
     "safety": (1.0, 0.0, 0.0),
     "safety_low_disagreement": (1.0, -1.0, 0.0),
 }
-"""(safety, disagreement, novelty) of each prioritisation of the paper, as the experiment scripts set them before they had names."""
+"""(safety, disagreement, novelty) of each of the paper's prioritisations, written out."""
 
 
 def _weights(selection: SelectionConfig) -> tuple[float, float, float]:
