@@ -90,5 +90,9 @@ def step_keys(key: PRNGKey, evaluation: Array) -> PRNGKey:
     return jax.random.split(jax.random.fold_in(key, evaluation), 4)
 
 
-seed_step_keys = jax.jit(jax.vmap(step_keys, in_axes=(0, None)))
-"""(S, 4) step keys of the (S,) run keys at one evaluation index ()."""
+@jax.jit
+def seed_step_keys(keys: PRNGKey, evaluation: Array) -> tuple[PRNGKey, PRNGKey, PRNGKey, PRNGKey]:
+    """The step keys of S runs at one evaluation index (): four (S,) key arrays (choice, refill,
+    retraining, spare), :func:`step_keys` of each run's key, in one dispatch (no slicing after it)."""
+    per_seed = jax.vmap(step_keys, in_axes=(0, None))(keys, evaluation)
+    return per_seed[:, 0], per_seed[:, 1], per_seed[:, 2], per_seed[:, 3]

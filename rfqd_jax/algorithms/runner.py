@@ -123,7 +123,7 @@ class Runner:
         self.state = self.place(state)
         return took
 
-    def _choose(self, keys: PRNGKey, poses: Array) -> Choice:
+    def _choose(self, keys: tuple[PRNGKey, ...], poses: Array) -> Choice:
         """Every run's behaviour; refills the buffers that need it (and, with
         ``selection.refill_on_fallback``, those with no passing candidate) first."""
         initialising = self.evaluation < self.config.loop.random_init
@@ -132,14 +132,14 @@ class Runner:
         if self.setup.algorithm.uses_model and not initialising:
             needed = np.asarray(plan.needs_refill)
             if needed.any():
-                self._refill(keys[:, 1], needed, fallback=False)
-        choice, remaining = seed_choose(keys[:, 0], self.state, poses, self.arena, self.selection, plan, initialising, self.setup)
+                self._refill(keys[1], needed, fallback=False)
+        choice, remaining = seed_choose(keys[0], self.state, poses, self.arena, self.selection, plan, initialising, self.setup)
         if self.setup.algorithm.chooses is Choosing.SELECTION and self.config.selection.refill_on_fallback and not initialising:
             again = np.asarray(choice.fallback) & ~needed  # a run that refilled this step does not again
             if again.any():
-                took = self._refill(keys[:, 1], again, fallback=True)
+                took = self._refill(keys[1], again, fallback=True)
                 second, second_remaining = seed_choose(
-                    keys[:, 0], self.state, poses, self.arena, self.selection, plan, initialising, self.setup
+                    keys[0], self.state, poses, self.arena, self.selection, plan, initialising, self.setup
                 )
                 choice, remaining = where_seeds(took, (second, second_remaining), (choice, remaining))
         self.state = self.state.replace(candidates=remaining)
@@ -163,6 +163,6 @@ class Runner:
             self.world.reset(out["reset"])
         since = self.evaluation - loop.random_init
         if self.setup.algorithm.uses_model and since >= 0 and since % loop.retrain_every == 0:
-            self._retrain(keys[:, 2])
+            self._retrain(keys[2])
             out["counters"] = jax.device_get(self.state.counters)  # the row counts this retraining
         return log_rows(out, self.seeds)

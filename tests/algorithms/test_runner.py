@@ -153,11 +153,11 @@ def test_retraining_compiles_nothing_after_the_first_whether_candidates_wait_or_
         runner.step()
     assert _counter(runner, "retrains") == 1 and not np.asarray(runner.state.candidates.mask).any()
     keys = seed_step_keys(runner.state.key, runner.evaluation)  # placed as the runner's state, as in a step
-    runner._refill(keys[:, 1], np.array([True]), fallback=False)
+    runner._refill(keys[1], np.array([True]), fallback=False)
     waiting = np.asarray(runner.state.candidates.mask)
     assert waiting.any()
     with count_compiles() as compiles:
-        runner._retrain(keys[:, 2])
+        runner._retrain(keys[2])
         assert compiles() == 0
     rescored = runner.state.candidates
     assert (np.asarray(rescored.mask) <= waiting).all() and _counter(runner, "retrains") == 2
@@ -204,7 +204,7 @@ def test_a_warm_step_draws_its_keys_in_one_program(tmp_path):
     finally:
         jax.profiler.stop_trace()
     _, functions = _xla_runs(tmp_path)
-    assert "step_keys" in functions
+    assert "seed_step_keys" in functions
     assert not {f for f in functions if "threefry" in f or f == "unstack"}, functions
 
 
