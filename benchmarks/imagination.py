@@ -34,7 +34,8 @@ from rfqd_jax.config import ControllerConfig, ModelConfig
 from rfqd_jax.model.imagination import imagine
 from rfqd_jax.model.normalizer import Normalizer
 from rfqd_jax.model.replay_buffer import add_trajectories, holdout_mask, init_buffer, input_dim
-from rfqd_jax.model.training import ModelState, evaluate, fit_normalizers, init_model_state, train_epoch
+from rfqd_jax.model.epoch import evaluate, train_epoch
+from rfqd_jax.model.model_state import ModelState, fit_normalizers, init_model_state
 from rfqd_jax.state import DELTA_DIM, STATE_DIM
 from rfqd_jax.world.base import Trajectory
 

@@ -23,8 +23,10 @@ import numpy as np
 
 from rfqd_jax.config import ArenaConfig, ControllerConfig, ModelConfig, WorldConfig
 from rfqd_jax.model.imagination import imagine
+from rfqd_jax.model.model_state import init_model_state
 from rfqd_jax.model.replay_buffer import add_trajectories, init_buffer
-from rfqd_jax.model.training import init_model_state, train
+from rfqd_jax.model.training import train
+from rfqd_jax.seed_axis import stack_trees, take_seed
 from rfqd_jax.state import wrap_angle
 from rfqd_jax.world.mujoco_world import MujocoWorld
 from rfqd_jax.world.scene import build_scene
@@ -65,7 +67,9 @@ def main() -> None:
         trajs = jax.tree.map(lambda x: jnp.asarray(x[: args.train]), data.trajectory)
         buffer = add_trajectories(init_buffer(cfg.replay_capacity, n), trajs, n)
         t0 = time.perf_counter()
-        state, report = train(init_model_state(jax.random.key(1), cfg), buffer, jax.random.key(2), cfg)
+        one = stack_trees([init_model_state(jax.random.key(1), cfg)]), stack_trees([buffer]), jax.random.key(2)[None]
+        states, (report,) = train(*one, cfg)
+        state = take_seed(states, 0)
         train_s = time.perf_counter() - t0
         for name in args.precisions:
             precision = None if name == "default" else name

@@ -34,7 +34,7 @@ def _imagine_case(devices: int, batch: int, hidden: int, model_step: int, reps: 
 
     from rfqd_jax.config import ControllerConfig, ModelConfig
     from rfqd_jax.model.imagination import imagine
-    from rfqd_jax.model.training import init_model_state
+    from rfqd_jax.model.model_state import init_model_state
     from rfqd_jax.sharding import make_mesh, replicate, shard_leading
     from rfqd_jax.state import STATE_DIM
 

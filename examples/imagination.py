@@ -35,6 +35,7 @@ import numpy as np
 from rfqd_jax.algorithms.imagined_qd import ImaginationSetup, predict
 from rfqd_jax.config import load_config
 from rfqd_jax.model import add_trajectory, init_buffer, init_model_state, train
+from rfqd_jax.seed_axis import stack_trees, take_seed
 from rfqd_jax.world import make_world
 
 SMALL = ["model.hidden_sizes=[32, 32]", "model.max_epochs=20", "model.model_step=10", "model.replay_capacity=20000"]
@@ -62,7 +63,10 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"executed {args.gaits} random gaits: {int(buffer.count)} transitions in the buffer, robot now at "
           f"x={float(world.pose[0]):+.2f} y={float(world.pose[1]):+.2f} m")
 
-    model_state, report = train(init_model_state(key_model, config.model), buffer, key_train, config.model)
+    # the trainer takes models on a leading seed axis: this run is the one seed of S = 1
+    one = stack_trees([init_model_state(key_model, config.model)]), stack_trees([buffer]), key_train[None]
+    model_states, (report,) = train(*one, config.model)
+    model_state = take_seed(model_states, 0)
     print(f"trained the {config.model.ensemble_size}-member ensemble for {report.epochs} epochs on "
           f"{report.num_train} transitions: hold-out MSE {report.initial_loss:.3f} -> {report.best_loss:.3f}")
 

@@ -113,7 +113,12 @@ class VariationConfig:
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """Probabilistic ensemble dynamics model and its training (docs/design.md, "The dynamics model")."""
+    """Probabilistic ensemble dynamics model and its training (docs/design.md, "The dynamics model").
+
+    ``seed_mapping`` is how the trainer runs the seeds of a batch (:mod:`rfqd_jax.seed_axis`):
+    ``map`` (the default) one after the other, each bit for bit as alone; ``vmap`` all in one
+    batched computation, for accelerator throughput, each within the last bits of its run alone.
+    """
 
     ensemble_size: int = _rng(2, 64, 4)
     hidden_sizes: tuple[int, ...] = _rng(1, 65536, (500, 500))  # the range bounds each layer's width
@@ -127,6 +132,7 @@ class ModelConfig:
     max_epochs: int = _rng(1, 100_000, 50)
     steps_per_epoch: int = _rng(1, 100_000, 20)
     replay_capacity: int = _rng(1, 100_000_000, 1_000_000)
+    seed_mapping: Literal["map", "vmap"] = "map"
 
     def _validate(self, prefix: str) -> None:
         """At least one hidden layer (the ranges of the widths are checked with the others)."""

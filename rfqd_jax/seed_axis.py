@@ -1,16 +1,34 @@
-"""Pytree helpers over a leading seed axis (batched replications)."""
+"""Pytree helpers over a leading seed axis (batched replications, the model trainer).
+
+:func:`map_seeds` runs one seed's function over the axis in one of two ways (the config key
+``model.seed_mapping`` picks the trainer's):
+
+* ``"map"``: ``jax.lax.map``, a loop whose body is the unbatched computation, so seed s's
+  result is bit for bit the one it gets alone, whatever S and the other seeds' data
+  (measured for the model trainer on the CPU, ``tests/model/test_training.py``). The seeds
+  run one after the other: on an accelerator a small model leaves the device mostly idle.
+* ``"vmap"``: ``jax.vmap``, one batched computation: all seeds' work in each kernel, for
+  throughput on an accelerator. XLA rounds batched matmuls and reductions differently
+  depending on S, so a seed's result may differ from its result alone in the last bits.
+
+On a device mesh (the seeds split over the mesh's axis), ``"map"`` runs under
+``jax.shard_map``: each device loops over its own seeds, so the devices work in parallel and
+every seed still runs the unbatched computation; ``"vmap"`` is partitioned by ``jax.jit``.
+"""
 
 from __future__ import annotations
 
-from typing import TypeVar
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 import jax
 import jax.numpy as jnp
+from jax.sharding import Mesh, PartitionSpec
 
+from rfqd_jax.sharding import AXIS
 from rfqd_jax.types import Array
 
 Tree = TypeVar("Tree")
-
 
 @jax.jit
 def stack_trees(trees: list[Tree]) -> Tree:
@@ -31,3 +49,25 @@ where_seeds = jax.jit(jax.vmap(tree_where))
 def take_seed(tree: Tree, index: int | Array) -> Tree:
     """Seed ``index``'s slice of a pytree of leading axis S (static fields kept; one program for every index)."""
     return jax.tree_util.tree_map(lambda leaf: leaf[index], tree)
+
+
+def map_seeds(fn: Callable[..., Any], args: tuple[Any, ...], mapping: str = "map", mesh: Mesh | None = None) -> Any:
+    """``fn`` applied to each seed's slice of ``args`` (pytrees of leading axis S), results stacked.
+
+    For use inside ``jax.jit``. ``mapping`` is ``"map"`` or ``"vmap"`` (module docstring); ``mesh``, when
+    given, is the 1-D mesh the seed axis is split over (S divisible by its size).
+
+    Raises:
+        ValueError: an unknown ``mapping``.
+    """
+    if mapping == "vmap":
+        return jax.vmap(fn)(*args)
+    if mapping != "map":
+        raise ValueError(f"seed mapping {mapping!r}: allowed map, vmap")
+
+    def loop(*local: Any) -> Any:
+        return jax.lax.map(lambda seed_args: fn(*seed_args), local)
+
+    if mesh is None:
+        return loop(*args)
+    return jax.shard_map(loop, mesh=mesh, in_specs=PartitionSpec(AXIS), out_specs=PartitionSpec(AXIS))(*args)

@@ -5,8 +5,9 @@ batched replications (:class:`~rfqd_jax.algorithms.replications.BatchedRunner`) 
 candidate batch of an imagined generation. So a mesh is 1-D (axis :data:`AXIS`) over this
 process's devices; arrays that carry that axis get ``PartitionSpec(AXIS)`` on their leading
 dimension, everything else (model weights shared by the batch, the MJX model) is replicated.
-``jax.jit`` then partitions the vmapped steps itself (GSPMD): no ``shard_map``, no change to
-the numeric code.
+``jax.jit`` then partitions the vmapped steps itself (GSPMD), with no change to the numeric
+code; the model trainer's default seed mapping (``model.seed_mapping: map``) loops over each
+device's own seeds under ``jax.shard_map`` (:func:`rfqd_jax.seed_axis.map_seeds`).
 
 Multi-host: :func:`initialize_distributed` joins a ``jax.distributed`` job; each process
 keeps a mesh over its own (addressable) devices and runs its share of the seeds

@@ -27,7 +27,7 @@ from jax.sharding import NamedSharding
 
 from rfqd_jax.config import Config, ControllerConfig, ImaginationConfig, ModelConfig, VariationConfig
 from rfqd_jax.model.imagination import Prediction, imagine
-from rfqd_jax.model.training import ModelState
+from rfqd_jax.model.model_state import ModelState
 from rfqd_jax.qd import cma_emitter as cma
 from rfqd_jax.qd.repertoire import AddStatus, Repertoire, add
 from rfqd_jax.qd.variation import emit

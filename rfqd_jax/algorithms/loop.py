@@ -56,11 +56,12 @@ from rfqd_jax.algorithms.resets import needs_reset, reset_rule, stays_down
 from rfqd_jax.config import Config, ConfigError
 from rfqd_jax.controller import NUM_PARAMS
 from rfqd_jax.model.replay_buffer import ReplayBuffer, add_trajectory, init_buffer
-from rfqd_jax.model.training import ModelState, init_model_state, train
+from rfqd_jax.model.model_state import ModelState, init_model_state
+from rfqd_jax.model.training import train
 from rfqd_jax.qd.map_elites import ask
 from rfqd_jax.qd.metrics import archive_stats
 from rfqd_jax.qd.repertoire import AddStatus, Repertoire, add, is_filled, repertoire_from_config
-from rfqd_jax.seed_axis import tree_where
+from rfqd_jax.seed_axis import stack_trees, take_seed, tree_where
 from rfqd_jax.selection.policy import Selection, SelectionParams
 from rfqd_jax.selection.recovery import recover
 from rfqd_jax.sharding import first_device, leading_sharding, mesh_from_config, replicate
@@ -410,8 +411,10 @@ class Runner:
         self.arrays = self.arrays.replace(candidates=_rescore(self.arrays, self.setup))
 
     def _train(self, key: PRNGKey) -> ModelState:
-        model_state, self.last_train_report = train(self.arrays.model_state, self.arrays.buffer, key, self.config.model)
-        return model_state
+        """The run's model trained as the one seed of a batch of S = 1."""
+        arrays = stack_trees([self.arrays.model_state]), stack_trees([self.arrays.buffer]), key[None]
+        model_state, (self.last_train_report,) = train(*arrays, self.config.model)
+        return take_seed(model_state, 0)
 
     def _refill(self, key: PRNGKey) -> None:
         """New candidates by imagination; on a mesh its inputs are copied to every device for the

@@ -19,14 +19,15 @@ depends on a seed's own state is decided per seed with masks, never with a Pytho
   new buffer; the others keep theirs. The vmapped ``while_loop`` runs until the slowest seed
   is done, each seed's carry frozen once its own condition fails, so a seed's imagined
   repertoire is the one it would get alone;
-* retraining: :func:`train_seeds` runs ``training.train``'s early stopping per seed on
-  vmapped epochs; a stopped seed keeps its best weights while the others go on;
+* retraining: :func:`~rfqd_jax.model.training.train` trains the S models, each with its
+  own early stopping (a stopped seed keeps its best weights while the others go on), the
+  seeds' epochs mapped as ``model.seed_mapping`` says;
 * resets: only the seeds whose reset rule fires, or whose robot stays down
   (``loop.fall_reset_after``), are put back (C backend: that world's ``reset``; MJX: that
   seed's data replaced by its reset data).
 
 Worlds: :mod:`rfqd_jax.world.seed_worlds` (MuJoCo C or MJX, one robot per seed); training:
-:mod:`rfqd_jax.model.seed_training`; pytree helpers: :mod:`rfqd_jax.seed_axis`.
+:mod:`rfqd_jax.model.training`; pytree helpers: :mod:`rfqd_jax.seed_axis`.
 
 Equivalence (MuJoCo C backend, ``tests/algorithms/test_replications.py``): seed ``s`` of a
 batched run is ``Runner(replace(config, seed=s))``. Vanilla-QD rows are equal bit for bit.
@@ -72,8 +73,7 @@ from rfqd_jax.algorithms.loop import (
 )
 from rfqd_jax.algorithms.resets import needs_reset, reset_rule
 from rfqd_jax.config import Config, VariationConfig
-from rfqd_jax.model.seed_training import train_seeds
-from rfqd_jax.model.training import TrainReport
+from rfqd_jax.model.training import TrainReport, train
 from rfqd_jax.qd.map_elites import ask
 from rfqd_jax.qd.repertoire import Repertoire
 from rfqd_jax.seed_axis import stack_trees, tree_where, where_seeds
@@ -385,7 +385,7 @@ class BatchedRunner:
 
     def _retrain(self, keys: PRNGKey) -> None:
         arrays = self.arrays
-        model_state, self.last_train_reports = train_seeds(arrays.model_state, arrays.buffer, keys, self.config.model)
+        model_state, self.last_train_reports = train(arrays.model_state, arrays.buffer, keys, self.config.model, mesh=self.mesh)
         self.arrays = self.arrays.replace(model_state=model_state)
         self.arrays = self.arrays.replace(candidates=_rescore(self.arrays, self.setup))
         for c in self.counters:

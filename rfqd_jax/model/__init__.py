@@ -1,5 +1,8 @@
 """Dynamics model: probabilistic ensemble, replay buffer, training and imagination.
 
+:func:`train` trains models stacked on a leading seed axis (one model: S = 1, e.g. with
+:func:`rfqd_jax.seed_axis.stack_trees` and :func:`rfqd_jax.seed_axis.take_seed`).
+
 Layouts of states, actions and targets: :mod:`rfqd_jax.state`; of transitions (one
 model step of ``ModelConfig.model_step`` control steps): :mod:`rfqd_jax.model.replay_buffer`.
 """
@@ -17,16 +20,9 @@ from rfqd_jax.model.replay_buffer import (
     train_mask,
     transitions,
 )
-from rfqd_jax.model.training import (
-    ModelState,
-    TrainReport,
-    evaluate,
-    fit_normalizers,
-    gaussian_nll,
-    init_model_state,
-    train,
-    train_epoch,
-)
+from rfqd_jax.model.epoch import evaluate, gaussian_nll, train_epoch
+from rfqd_jax.model.model_state import ModelState, fit_normalizers, init_model_state
+from rfqd_jax.model.training import TrainReport, train
 
 __all__ = [
     "EnsembleDense",

@@ -32,7 +32,7 @@ from rfqd_jax import task
 from rfqd_jax.config import ControllerConfig, ModelConfig
 from rfqd_jax.controller import target_trajectory
 from rfqd_jax.model.ensemble import GaussianEnsemble, Precision, ensemble_from_config
-from rfqd_jax.model.training import ModelState
+from rfqd_jax.model.model_state import ModelState
 from rfqd_jax.state import ACTION_DIM, POSE_DIM, STATE_DIM, compose_pose
 from rfqd_jax.types import Array, Params
 

@@ -2,7 +2,7 @@
 
 A :class:`Normalizer` holds a mean and a standard deviation per feature, fit on the
 valid rows of the replay buffer (:mod:`rfqd_jax.model.replay_buffer`) and stored in
-the model state (:class:`rfqd_jax.model.training.ModelState`). The standard deviation
+the model state (:class:`rfqd_jax.model.model_state.ModelState`). The standard deviation
 is floored at ``std_floor`` so a (nearly) constant feature cannot blow up.
 """
 

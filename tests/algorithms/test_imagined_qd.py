@@ -12,7 +12,7 @@ from rfqd_jax.algorithms.candidates import candidates_from_imagination
 from rfqd_jax.algorithms.imagined_qd import ImaginationSetup, emitter_objective, imagined_repertoire, predict
 from rfqd_jax.config import load_config
 from rfqd_jax.model.imagination import Prediction
-from rfqd_jax.model.training import ModelState, init_model_state
+from rfqd_jax.model.model_state import ModelState, init_model_state
 from rfqd_jax.qd import cma_emitter as cma
 from rfqd_jax.qd.repertoire import Repertoire, add, grid_repertoire, repertoire_from_config
 from tests.helpers import compilations

@@ -11,13 +11,9 @@ from mujoco import mjx
 from rfqd_jax import arenas
 from rfqd_jax.algorithms.loop import Runner
 from rfqd_jax.algorithms.replications import BatchedRunner
-from rfqd_jax.model.seed_training import train_seeds
-from rfqd_jax.seed_axis import stack_trees
 from rfqd_jax.qd.repertoire import is_filled
 from rfqd_jax.world.seed_worlds import MjxSeedWorlds, MujocoSeedWorlds, _stack_models
-from rfqd_jax.config import ArenaConfig, Config, ControllerConfig, ModelConfig, WorldConfig, load_config
-from rfqd_jax.model.replay_buffer import init_buffer
-from rfqd_jax.model.training import init_model_state, train
+from rfqd_jax.config import ArenaConfig, Config, ControllerConfig, WorldConfig, load_config
 from rfqd_jax.world.scene import build_scene
 from tests.helpers import PINNED_ROOM, SMALL_CIRCLE, TINY, assert_row_matches, compile_count, still_params, tripod_params, upend, upend_mjx
 
@@ -161,58 +157,6 @@ def test_no_recompilation_after_warm_up():
     assert runner.counters[0].retrains > retrains  # the window holds retraining ...
     assert sum(c.refills for c in runner.counters) > refills  # ... and a refill
     assert compile_count() == before
-
-
-def _synthetic_buffer(num: int, first_index: int, seed: int, learnable: bool):
-    """A buffer of ``num`` (64,) -> (49,) transitions with insertion indices from ``first_index``."""
-    rng = np.random.default_rng(seed)
-    x = rng.normal(size=(num, 64))
-    y = x @ rng.normal(size=(64, 49)) / 8.0 if learnable else rng.normal(size=(num, 49))
-    buffer = init_buffer(256, 1)
-    return buffer.replace(
-        inputs=buffer.inputs.at[:num].set(jnp.asarray(x, jnp.float32)),
-        targets=buffer.targets.at[:num].set(jnp.asarray(y, jnp.float32)),
-        valid=buffer.valid.at[:num].set(True),
-        insertion_index=buffer.insertion_index.at[:num].set(first_index + jnp.arange(num, dtype=jnp.int32)),
-        count=jnp.int32(first_index + num),
-    )
-
-
-def test_train_seeds_stops_each_seed_like_train():
-    """Seeds that stop at different epochs, one without a hold-out set: each as ``train`` alone."""
-    config = ModelConfig(
-        ensemble_size=2, hidden_sizes=(32,), model_step=1, batch_size=32, steps_per_epoch=5, max_epochs=12, patience=2
-    )
-    buffers = [
-        _synthetic_buffer(200, 0, seed=0, learnable=True),  # improves for long
-        _synthetic_buffer(200, 0, seed=1, learnable=False),  # pure noise: stops early
-        _synthetic_buffer(4, 1, seed=2, learnable=True),  # indices 1-4 hash outside the 10% hold-out
-    ]
-    states = [init_model_state(jax.random.key(s), config) for s in range(3)]
-    keys = [jax.random.key(10 + s) for s in range(3)]
-    best, reports = train_seeds(stack_trees(states), stack_trees(buffers), jnp.stack(keys), config)
-    expected = [train(m, b, k, config) for m, b, k in zip(states, buffers, keys)]
-    assert len({r.epochs for r in reports}) > 1
-    assert [r.stopping_set for r in reports] == ["holdout", "holdout", "train"]
-    for s, (state, report) in enumerate(expected):
-        got = reports[s]
-        assert (got.epochs, got.best_epoch, got.num_train, got.num_holdout) == (
-            report.epochs, report.best_epoch, report.num_train, report.num_holdout
-        )
-        np.testing.assert_allclose(got.holdout_mse, report.holdout_mse, rtol=1e-5)
-        np.testing.assert_allclose(got.train_nll, report.train_nll, rtol=1e-5)
-        for a, b in zip(jax.tree_util.tree_leaves(state.params), jax.tree_util.tree_leaves(best.params)):
-            np.testing.assert_allclose(np.asarray(b[s]), np.asarray(a), atol=1e-4)
-
-
-def test_train_seeds_refuses_a_buffer_without_training_data():
-    config = ModelConfig(
-        ensemble_size=2, hidden_sizes=(8,), model_step=1, batch_size=8, steps_per_epoch=1, max_epochs=1
-    )
-    buffers = [_synthetic_buffer(20, 0, seed=0, learnable=True), init_buffer(256, 1)]
-    states = stack_trees([init_model_state(jax.random.key(s), config) for s in range(2)])
-    with pytest.raises(ValueError, match="seed index 1 holds no training transition"):
-        train_seeds(states, stack_trees(buffers), jnp.stack([jax.random.key(0), jax.random.key(1)]), config)
 
 
 def test_seeds_must_be_distinct():

@@ -12,7 +12,7 @@ from rfqd_jax.config import ControllerConfig, ModelConfig
 from rfqd_jax.controller import target_trajectory
 from rfqd_jax.model.imagination import imagine, mean_pose, pairwise_disagreement
 from rfqd_jax.model.normalizer import Normalizer
-from rfqd_jax.model.training import init_model_state
+from rfqd_jax.model.model_state import init_model_state
 from tests.helpers import compilations
 
 

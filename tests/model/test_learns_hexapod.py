@@ -19,8 +19,10 @@ import pytest
 
 from rfqd_jax.config import ArenaConfig, ControllerConfig, ModelConfig, WorldConfig
 from rfqd_jax.model.imagination import imagine
+from rfqd_jax.model.model_state import init_model_state
 from rfqd_jax.model.replay_buffer import add_trajectories, init_buffer
-from rfqd_jax.model.training import init_model_state, train
+from rfqd_jax.model.training import train
+from rfqd_jax.seed_axis import stack_trees, take_seed
 from rfqd_jax.world.base import BehaviourResult
 from rfqd_jax.world.mujoco_world import MujocoWorld
 from rfqd_jax.world.scene import build_scene
@@ -60,7 +62,9 @@ def learned():
     inside, outside = collect(world, inside_params), collect(world, outside_params)
     train_traj = jax.tree.map(lambda x: jnp.asarray(x[:NUM_TRAIN]), inside.trajectory)
     buffer = add_trajectories(init_buffer(CONFIG.replay_capacity, CONFIG.model_step), train_traj, CONFIG.model_step)
-    state, report = train(init_model_state(jax.random.key(SEED), CONFIG), buffer, jax.random.key(SEED + 100), CONFIG)
+    one = stack_trees([init_model_state(jax.random.key(SEED), CONFIG)]), stack_trees([buffer]), jax.random.key(SEED + 100)[None]
+    states, (report,) = train(*one, CONFIG)
+    state = take_seed(states, 0)
     start = jnp.asarray(inside.trajectory.states[:NUM_TRAIN, 0].mean(axis=0))  # the settled stance
     steps = inside.trajectory.actions.shape[1]
 
