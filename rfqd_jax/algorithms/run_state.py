@@ -18,7 +18,7 @@ from rfqd_jax.algorithms.counters import Counters
 from rfqd_jax.config import Config
 from rfqd_jax.controller import NUM_PARAMS
 from rfqd_jax.model.replay_buffer import ReplayBuffer, init_buffer
-from rfqd_jax.model.training import ModelState, init_model_state
+from rfqd_jax.model.model_state import ModelState, init_model_state
 from rfqd_jax.qd.repertoire import Repertoire, repertoire_from_config
 from rfqd_jax.seed_axis import stack_trees
 from rfqd_jax.state import STATE_DIM

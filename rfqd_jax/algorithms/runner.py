@@ -35,8 +35,7 @@ from rfqd_jax.algorithms.seed_step import seed_choose, seed_plan, seed_record, s
 from rfqd_jax.algorithms.step import Choice, StepSetup
 from rfqd_jax.algorithms.variants import Choosing
 from rfqd_jax.config import Config, ConfigError
-from rfqd_jax.model.seed_training import train_seeds
-from rfqd_jax.model.training import TrainReport
+from rfqd_jax.model.training import TrainReport, train
 from rfqd_jax.seed_axis import stack_trees, where_seeds
 from rfqd_jax.selection.policy import SelectionParams
 from rfqd_jax.sharding import (
@@ -147,7 +146,8 @@ class Runner:
 
     def _retrain(self, keys: PRNGKey) -> None:
         """Retrain every run's model (early stopping per run) and re-predict its candidates."""
-        model_state, self.last_train_reports = train_seeds(self.state.model_state, self.state.buffer, keys, self.config.model)
+        mesh = self.mesh if self._split_seeds else None
+        model_state, self.last_train_reports = train(self.state.model_state, self.state.buffer, keys, self.config.model, mesh=mesh)
         self.state = seed_rescore(self.state, model_state, self.setup)
 
     def step(self) -> list[dict[str, Any]]:

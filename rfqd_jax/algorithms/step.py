@@ -43,7 +43,7 @@ from rfqd_jax.algorithms.variants import Algorithm, Choosing, algorithm
 from rfqd_jax.config import Config, VariationConfig
 from rfqd_jax.controller import NUM_PARAMS
 from rfqd_jax.model.replay_buffer import add_trajectory
-from rfqd_jax.model.training import ModelState
+from rfqd_jax.model.model_state import ModelState
 from rfqd_jax.qd.map_elites import ask
 from rfqd_jax.qd.repertoire import AddStatus, Repertoire, add, is_filled
 from rfqd_jax.seed_axis import tree_where
