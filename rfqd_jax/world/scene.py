@@ -1,8 +1,10 @@
 """Build the simulated scene: the hexapod MJCF plus the arena's walls and columns.
 
 Walls and columns are real geoms with explicit contact pairs against the torso and the
-feet, so a collision is a real contact. The same compiled ``mujoco.MjModel`` feeds both
-backends (MuJoCo C and MJX).
+feet, so a collision is a real contact. Each obstacle also carries a contact sensor that reads
+the smallest distance of its contacts, so a simulation stepped in C (``mujoco.batch``) reports
+a collision per physics step in its sensor data. The same compiled ``mujoco.MjModel`` feeds
+both backends (MuJoCo C and MJX).
 """
 
 from __future__ import annotations
@@ -32,16 +34,34 @@ class Scene:
         model: the compiled MuJoCo model (timestep and solver from the world config).
         obstacle_geoms: (K,) geom ids of walls and columns (empty in the circle arena).
         torso_body: body id of the torso.
+        obstacle_sensors: (K,) indices into ``sensordata`` of the obstacles' contact distances, in
+            the order of ``obstacle_geoms``: negative while a contact of that obstacle penetrates.
     """
 
     model: mujoco.MjModel
     obstacle_geoms: np.ndarray
     torso_body: int
+    obstacle_sensors: np.ndarray
+
+
+_CONTACT_DIST = 1 << int(mujoco.mjtConDataField.mjCONDATA_DIST)
+_REDUCE_MINDIST = 1
+"""The contact sensor's ``reduce="mindist"``: of the matched contacts, the one of smallest distance."""
 
 
 def _add_obstacle_pairs(spec: mujoco.MjSpec, name: str) -> None:
+    """Contact pairs of the obstacle ``name`` with the robot, and a sensor of their penetration.
+
+    The sensor (MJCF ``<contact geom1=name num="1" reduce="mindist" data="dist"/>``) matches
+    every contact of the obstacle, i.e. those of its pairs, and reads the smallest ``dist`` (0
+    without a contact): it is negative exactly when some contact of the obstacle penetrates.
+    """
     for robot_geom in ROBOT_CONTACT_GEOMS:
         spec.add_pair(name=f"{name}_{robot_geom}", geomname1=name, geomname2=robot_geom)
+    spec.add_sensor(
+        name=f"{name}_contact", type=mujoco.mjtSensor.mjSENS_CONTACT, objtype=mujoco.mjtObj.mjOBJ_GEOM, objname=name,
+        intprm=[_CONTACT_DIST, _REDUCE_MINDIST, 1],
+    )
 
 
 FLOOR_SQUARE_M = 0.25
@@ -113,4 +133,8 @@ def build_scene(world: WorldConfig, arena: ArenaConfig, columns: np.ndarray | No
         _add_obstacle_pairs(spec, name)
     model = spec.compile()
     ids = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in names], dtype=np.int32)
-    return Scene(model=model, obstacle_geoms=ids, torso_body=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "torso"))
+    sensors = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, f"{n}_contact") for n in names]
+    return Scene(
+        model=model, obstacle_geoms=ids, torso_body=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "torso"),
+        obstacle_sensors=model.sensor_adr[np.asarray(sensors, np.int32)].astype(np.int32),
+    )

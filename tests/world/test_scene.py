@@ -8,6 +8,7 @@ import mujoco
 import numpy as np
 
 from rfqd_jax.config import ArenaConfig, ControllerConfig, WorldConfig
+from rfqd_jax.controller import target_trajectory
 from rfqd_jax.world.mujoco_world import MujocoWorld
 from rfqd_jax.world.scene import build_scene, hexapod_xml_path
 from tests.helpers import tripod_params
@@ -55,3 +56,33 @@ def test_the_visual_scene_has_a_checker_floor_and_the_same_physics():
     assert _far_floor_std(plain) < 1.0 < 10.0 < _far_floor_std(visual)  # a uniform floor; the drawn checker
     results = [MujocoWorld(s, world, ControllerConfig()).execute(jnp.asarray(tripod_params())) for s in scenes]
     np.testing.assert_array_equal(np.asarray(results[0].trajectory.states), np.asarray(results[1].trajectory.states))
+
+
+def _penetrating_contact(data: mujoco.MjData, obstacles: np.ndarray) -> bool:
+    """Whether a contact of MuJoCo's contact list between an obstacle geom and anything penetrates."""
+    contacts = data.contact
+    involved = np.isin(contacts.geom[: data.ncon], obstacles).any(axis=1)
+    return bool(np.any(involved & (contacts.dist[: data.ncon] < 0)))
+
+
+def test_obstacle_sensors_read_every_penetrating_obstacle_contact_step_by_step():
+    """Per physics step of a tripod walking into a column and along a wall, the obstacles' sensors
+    are below 0 exactly when a contact of the contact list with an obstacle penetrates, and each
+    reads its obstacle's smallest contact distance (0 without a contact)."""
+    world, arena = WorldConfig(), ArenaConfig(kind="room", room_size=1.2)
+    scene = build_scene(world, arena, np.array([[0.45, 0.0]]))
+    m, d = scene.model, mujoco.MjData(scene.model)
+    assert scene.obstacle_sensors.size == scene.obstacle_geoms.size == 5  # four walls, one column
+    mujoco.mj_forward(m, d)
+    targets = np.asarray(target_trajectory(jnp.asarray(tripod_params()), 300, world.ctrl_dt), np.float64)
+    hits = []
+    for ctrl in targets.repeat(2, axis=0):
+        d.ctrl[:] = ctrl
+        mujoco.mj_step(m, d)
+        sensed = d.sensordata[scene.obstacle_sensors]
+        hits.append(bool(np.any(sensed < 0)))
+        assert hits[-1] == _penetrating_contact(d, scene.obstacle_geoms)
+        for geom, value in zip(scene.obstacle_geoms, sensed):
+            dists = [c.dist for c in d.contact[: d.ncon] if geom in c.geom]
+            assert value == (min(dists) if dists else 0.0)
+    assert 0 < sum(hits) < len(hits)  # it touches for a while, not all the time
