@@ -45,7 +45,7 @@ def _run_case(case: str, batch: int, repeats: int) -> dict:
 
         world = MujocoWorld(scene, world_cfg, ControllerConfig())
         if case == "mujoco_c_device_helpers":
-            world._host = jax.devices()[0]
+            world._robots._host = jax.devices()[0]
         observer = (lambda m, d: None) if case == "mujoco_c_stepped" else None
         world.execute(params[0], observer)
         run = lambda: [world.execute(p, observer) for p in params]  # noqa: E731

@@ -32,7 +32,13 @@ def _rng(lo: float | None, hi: float | None, default: Any) -> Any:
 
 @dataclass(frozen=True)
 class WorldConfig:
-    """How one behaviour is executed and which simulator runs the sequential loop."""
+    """How one behaviour is executed and which simulator runs it.
+
+    ``threads``: threads (the caller's included) over which the MuJoCo C world steps the robots of
+    batched replications, all of them in one call; 0 (the default) takes one per robot up to the
+    process's CPU cores. The results are the same bit for bit at any count; a single robot always
+    steps on the calling thread.
+    """
 
     backend: Literal["mujoco", "mjx"] = "mujoco"
     settle_s: float = _rng(0.0, 10.0, 0.5)
@@ -42,6 +48,7 @@ class WorldConfig:
     solver_iterations: int = _rng(1, 100, 4)
     ls_iterations: int = _rng(1, 100, 6)
     torso_min_height: float = _rng(0.0, 1.0, 0.03)
+    threads: int = _rng(0, 1024, 0)
 
 
 @dataclass(frozen=True)

@@ -47,7 +47,7 @@ def render_frames(
     Settle and gait are both filmed; the camera tracks the torso from behind and above.
     ``size`` is (height, width) in pixels.
     """
-    model = world._model
+    model = world.model
     renderer = mujoco.Renderer(model, *size)
     camera = mujoco.MjvCamera()
     camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
@@ -111,5 +111,5 @@ def render_behaviour(
     """Execute ``params`` (36,) in ``world`` and save every ``every``-th control step to the video ``path``
     (``.mp4`` or ``.gif``, :func:`write_video`), played in real time. Returns the number of frames written."""
     frames = render_frames(world, params, every, size)
-    write_video(frames, path, fps=1.0 / (every * world._world.ctrl_dt))
+    write_video(frames, path, fps=1.0 / (every * world.ctrl_dt))
     return len(frames)

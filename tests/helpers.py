@@ -6,10 +6,9 @@ import math
 from collections.abc import Callable, Iterator
 
 import jax
-import mujoco
 import numpy as np
 
-from rfqd_jax.world.mujoco_world import MujocoWorld
+from rfqd_jax.world.mujoco_world import MujocoSeedWorlds, MujocoWorld
 from rfqd_jax.world.seed_worlds import MjxSeedWorlds
 
 TINY = [
@@ -110,11 +109,14 @@ _ON_ITS_BACK = (0.2, 0.0, 1.0, 0.0, 0.0)
 """Torso height (m) and orientation quaternion, half a turn about the x axis: qpos[2:7]."""
 
 
-def upend(world: MujocoWorld) -> None:
-    """Turn the C world's robot onto its back, torso 0.2 m up: it lands there and every gait
-    then falls again, moving it millimetres (as the robot of experiments/falls.py that fell for good)."""
-    world._data.qpos[2:7] = _ON_ITS_BACK
-    mujoco.mj_forward(world._model, world._data)
+def upend(world: MujocoWorld | MujocoSeedWorlds, seed: int = 0) -> None:
+    """Turn the C world's robot (robot ``seed`` of S) onto its back, torso 0.2 m up: it lands there
+    and every gait then falls again, moving it millimetres (as the robot of experiments/falls.py
+    that fell for good). Written into the saved state: its qpos follows the time."""
+    state = world.get_state()
+    rows = state["mujoco_state"].reshape(-1, state["mujoco_state"].shape[-1])
+    rows[seed, 3:8] = _ON_ITS_BACK
+    world.set_state(state)
 
 
 def upend_mjx(worlds: MjxSeedWorlds, seed: int) -> None:

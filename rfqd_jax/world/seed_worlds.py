@@ -1,13 +1,17 @@
 """S robots, one per seed, each in its own scene: the worlds of batched replications.
 
-``mujoco`` holds S :class:`MujocoWorld` and loops over them in Python (the faster one on a
-CPU); ``mjx`` executes the S behaviours as one vmapped call of
+:class:`SeedWorlds` is what the runner steps. ``mujoco`` is
+:class:`~rfqd_jax.world.mujoco_world.MujocoSeedWorlds` (all S behaviours in one C rollout call
+on a pool of threads); ``mjx`` executes the S behaviours as one vmapped call of
 :func:`~rfqd_jax.world.mjx_world.execute_behaviour` from per-seed ``mjx.Data`` (the point on
-an accelerator). Each seed has its own arena (column layouts are seeded), hence its own scene.
+an accelerator); :class:`WorldList` makes any S one-robot :class:`~rfqd_jax.world.base.World`
+(a real robot, a custom world) the S robots of a runner. Each seed has its own arena (column
+layouts are seeded), hence its own scene.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from functools import partial
 from typing import Any, Protocol
 
@@ -22,12 +26,14 @@ from rfqd_jax.seed_axis import stack_trees, where_seeds
 from rfqd_jax.sharding import shard_by_axes, shard_leading
 from rfqd_jax.state import pose_from_qpos
 from rfqd_jax.types import Array
-from rfqd_jax.world.base import BehaviourResult
+from rfqd_jax.world.base import BehaviourResult, World
 from rfqd_jax.world.mjx_world import _MjxBackend, data_from_state, data_state, execute_behaviour
-from rfqd_jax.world.mujoco_world import MujocoWorld
+from rfqd_jax.world.mujoco_world import MujocoSeedWorlds
 from rfqd_jax.world.quiet_mjx import mjx
 from rfqd_jax.world.scene import Scene, build_scene
 from rfqd_jax.world.timing import BehaviourTiming
+
+__all__ = ["MjxSeedWorlds", "MujocoSeedWorlds", "SeedWorlds", "WorldList", "make_seed_worlds"]
 
 _poses = jax.jit(pose_from_qpos)
 
@@ -56,11 +62,12 @@ class SeedWorlds(Protocol):
         ...
 
 
-class MujocoSeedWorlds:
-    """S MuJoCo C worlds stepped one after the other in Python."""
+class WorldList:
+    """S one-robot :class:`~rfqd_jax.world.base.World` as S robots: each executes its row of the
+    parameters in turn (a real robot, or a custom world such as ``examples/custom_world.py``)."""
 
-    def __init__(self, scenes: list[Scene], world: WorldConfig, controller: ControllerConfig) -> None:
-        self.worlds = [MujocoWorld(scene, world, controller) for scene in scenes]
+    def __init__(self, worlds: Sequence[World]) -> None:
+        self.worlds = list(worlds)
 
     def poses(self) -> Array:
         """(S, 3) world poses of the torsos."""
@@ -72,18 +79,19 @@ class MujocoSeedWorlds:
 
     def reset(self, mask: np.ndarray) -> None:
         """Reset the worlds where ``mask`` (S,) is True."""
-        for world, chosen in zip(self.worlds, mask):
+        for world, chosen in zip(self.worlds, np.asarray(mask, bool)):
             if chosen:
                 world.reset()
 
     def get_state(self) -> dict[str, Any]:
-        """Each world's full integration state, stacked (S, state size)."""
-        return {"mujoco_state": np.stack([w.get_state()["mujoco_state"] for w in self.worlds])}
+        """The worlds' states, each leaf stacked on a leading axis (S, ...)."""
+        states = [w.get_state() for w in self.worlds]
+        return jax.tree_util.tree_map(lambda *leaves: np.stack([np.asarray(x) for x in leaves]), *states)
 
     def set_state(self, state: dict[str, Any]) -> None:
-        """Restore :meth:`get_state`, world by world."""
-        for world, row in zip(self.worlds, np.asarray(state["mujoco_state"])):
-            world.set_state({"mujoco_state": row})
+        """Restore :meth:`get_state`, world by world (row s of every leaf to world s)."""
+        for s, world in enumerate(self.worlds):
+            world.set_state(jax.tree_util.tree_map(lambda leaf: np.asarray(leaf)[s], state))
 
 
 def _stack_models(models: list[mjx.Model]) -> tuple[mjx.Model, Any]:
@@ -162,7 +170,8 @@ class MjxSeedWorlds:
 
 
 def make_seed_worlds(config: Config, seed_arenas: list[arenas.Arena], mesh: Mesh | None = None) -> SeedWorlds:
-    """The worlds of ``config.world.backend``, one scene per seed's arena (MJX: split over ``mesh``)."""
+    """The worlds of ``config.world.backend``, one scene per seed's arena (MJX: split over ``mesh``;
+    MuJoCo C: on ``config.world.threads`` threads)."""
     scenes = [build_scene(config.world, config.arena, arenas.columns(a)) for a in seed_arenas]
     if config.world.backend == "mjx":
         return MjxSeedWorlds(scenes, config.world, config.controller, mesh)

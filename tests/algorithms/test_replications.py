@@ -137,7 +137,7 @@ def test_a_fallen_seed_alone_is_reset_and_batched_equals_sequential_runs():
     runners = [Runner(replace(config, seed=s)) for s in SEEDS]
     rows = [batched.step()]
     sequential = [[runner.step()] for runner in runners]
-    upend(batched.world.worlds[1])
+    upend(batched.world, seed=1)
     upend(runners[1].world)
     rows += [batched.step() for _ in range(3)]
     for runner, seq in zip(runners, sequential):
@@ -242,7 +242,7 @@ def test_mjx_seed_worlds_have_their_own_scene_data_and_resets():
     np.testing.assert_array_equal(poses[1], walked[1])
     # seed 1 turned onto its back falls in both backends (seed 0 stands still), and a reset stands it up
     upend_mjx(mjx_worlds, 1)
-    upend(c_worlds.worlds[1])
+    upend(c_worlds, seed=1)
     still_then_tripod = jnp.asarray(np.stack([still_params(), tripod_params()]))
     for worlds in (mjx_worlds, c_worlds):
         assert np.asarray(worlds.execute(still_then_tripod).fell).tolist() == [False, True]

@@ -7,6 +7,7 @@ import pytest
 
 from rfqd_jax.config import ArenaConfig, ControllerConfig, WorldConfig
 from rfqd_jax.controller import target_trajectory
+from rfqd_jax.state import pose_from_qpos
 from rfqd_jax.world.mujoco_world import MujocoWorld
 from rfqd_jax.world.scene import build_scene
 from tests.helpers import tripod_params
@@ -32,31 +33,45 @@ def test_model_matches_the_pexod_urdf():
     assert m.opt.timestep == pytest.approx(0.005)
 
 
-def test_stands_still_for_five_seconds(world):
-    world.reset()
-    d = world._data
+def _step(m: mujoco.MjModel, d: mujoco.MjData, ctrl: np.ndarray) -> None:
+    """One control step (two physics steps of 0.005 s) holding the targets ``ctrl`` (18,)."""
+    d.ctrl[:] = ctrl
+    for _ in range(2):
+        mujoco.mj_step(m, d)
+
+
+@pytest.fixture()
+def stepped() -> tuple[mujoco.MjModel, mujoco.MjData]:
+    """The circle scene's model and a fresh data at the initial pose, stepped here from Python."""
+    m = build_scene(WorldConfig(), ArenaConfig()).model
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    return m, d
+
+
+def test_stands_still_for_five_seconds(stepped):
+    m, d = stepped
     heights, xy = [], []
     for _ in range(500):
-        world._control_step(np.zeros(18))
+        _step(m, d, np.zeros(18))
         heights.append(d.qpos[2])
         xy.append(d.qpos[:2].copy())
     assert 0.12 < heights[-1] < 0.145  # the URDF's standing height is ~0.136 m
     assert abs(heights[-1] - heights[100]) < 1e-3  # settled after 1 s, no sinking
     assert np.linalg.norm(xy[-1]) < 5e-3 and np.linalg.norm(xy[-1] - xy[100]) < 1e-3
-    assert abs(float(world.pose[2])) < 1e-2
+    assert abs(float(pose_from_qpos(jnp.asarray(d.qpos, jnp.float32))[2])) < 1e-2
 
 
-def test_joints_track_their_targets(world):
-    world.reset()
-    d = world._data
+def test_joints_track_their_targets(stepped):
+    m, d = stepped
     hold = np.tile([0.3, 0.4, -0.4], 6)
     for _ in range(50):
-        world._control_step(hold)
+        _step(m, d, hold)
     assert np.abs(d.qpos[7:] - hold).max() < 0.03  # static error of the position servo
     actions = np.asarray(target_trajectory(jnp.asarray(tripod_params()), 300, 0.01))
     errors = []
     for ctrl in actions:
-        world._control_step(ctrl)
+        _step(m, d, ctrl)
         errors.append(np.abs(d.qpos[7:] - ctrl).mean())
     assert np.mean(errors) < 0.1  # dynamic tracking error of the gait, rad
 
