@@ -53,7 +53,7 @@ def test_a_run_resumed_between_falls_resets_the_fallen_robot_as_the_uninterrupte
     """The falls in a row are run state: saved after two of three, the resumed run resets at the third."""
     runner = _runner("loop.fall_reset_after=3")
     runner.step()
-    upend(runner.world.worlds[0])
+    upend(runner.world)
     runner.step()
     runner.step()
     store = RunCheckpoints(tmp_path, keep=1)

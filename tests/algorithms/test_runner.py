@@ -311,7 +311,7 @@ def test_a_robot_on_its_back_is_reset_after_falling_in_a_row(algorithm: str):
     for after in (3, 0):
         runner = _runner(algorithm, "loop.budget=20", "loop.random_init=20", f"loop.fall_reset_after={after}")
         first = runner.step()
-        upend(runner.world.worlds[0])
+        upend(runner.world)
         runs[after] = [first] + [runner.step() for _ in range(4)]
     rows, stays = runs[3], runs[0]
     assert not first["fell"] and first["valid"]

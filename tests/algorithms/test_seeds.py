@@ -140,8 +140,8 @@ def test_a_fallen_seed_alone_is_reset_and_batched_equals_sequential_runs():
     runners = [_alone(config, s) for s in SEEDS]
     rows = [batched.step()]
     sequential = [[_without_seed(runner.step()[0])] for runner in runners]
-    upend(batched.world.worlds[1])
-    upend(runners[1].world.worlds[0])
+    upend(batched.world, seed=1)
+    upend(runners[1].world)
     rows += [batched.step() for _ in range(3)]
     for runner, seq in zip(runners, sequential):
         seq += [_without_seed(runner.step()[0]) for _ in range(3)]
@@ -193,7 +193,7 @@ def test_mjx_seed_worlds_have_their_own_scene_data_and_resets():
     np.testing.assert_array_equal(poses[1], walked[1])
     # seed 1 turned onto its back falls in both backends (seed 0 stands still), and a reset stands it up
     upend_mjx(mjx_worlds, 1)
-    upend(c_worlds.worlds[1])
+    upend(c_worlds, seed=1)
     still_then_tripod = jnp.asarray(np.stack([still_params(), tripod_params()]))
     for worlds in (mjx_worlds, c_worlds):
         assert np.asarray(worlds.execute(still_then_tripod).fell).tolist() == [False, True]
@@ -253,7 +253,7 @@ def test_a_foot_touchdown_splits_nearby_gaits_of_seed_3_by_millimetres():
     row = runner.step()[0]
     real = take_seed(runner.state.real, 0)
     genotype = np.asarray(real.genotypes)[np.asarray(is_filled(real))][0]
-    world = runner.world.worlds[0]
+    world = runner.world  # the one robot
     amplitudes = np.zeros(36, np.float32)
     amplitudes[0::3] = 1.0  # amplitudes only: the phases and duties stay on their samples
     directions = amplitudes * np.random.default_rng(0).standard_normal((8, 36)).astype(np.float32)
@@ -261,9 +261,9 @@ def test_a_foot_touchdown_splits_nearby_gaits_of_seed_3_by_millimetres():
     for scale in (1e-6, 1e-5):
         ends = []
         for direction in directions:
-            world.reset()
-            result = world.execute(jnp.asarray(genotype + np.float32(scale) * direction))
-            ends.append(np.asarray(result.end_pose[:2]))
+            world.reset(np.array([True]))
+            result = world.execute(jnp.asarray(genotype + np.float32(scale) * direction)[None])
+            ends.append(np.asarray(result.end_pose[0, :2]))
         moved[scale] = np.linalg.norm(np.array(ends) - [row["x"], row["y"]], axis=1)
     assert moved[1e-6].max() < 1e-5  # continuous nearby ...
     assert moved[1e-5].min() < 1e-4 and moved[1e-5].max() > 3e-3  # ... and a jump 1e-5 away
