@@ -9,7 +9,7 @@ What it shows:
 * a class implementing the :class:`rfqd_jax.world.World` protocol (``pose``, ``execute``,
   ``reset``, ``get_state``, ``set_state``) that wraps the MuJoCo C world, logs every
   behaviour, and reports a behaviour whose torso path entered the zone as ``collided``;
-* :class:`rfqd_jax.algorithms.loop.Runner` driving RF-QD on that world for a handful of
+* :class:`rfqd_jax.algorithms.runner.Runner` driving RF-QD on that world (wrapped as the runner's one robot by :class:`rfqd_jax.world.seed_worlds.WorldList`) for a handful of
   evaluations: a flagged behaviour never enters the archive, and the next step is a
   recovery move.
 
@@ -34,10 +34,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from rfqd_jax import arenas
-from rfqd_jax.algorithms.loop import Runner
+from rfqd_jax.algorithms.runner import Runner
+from rfqd_jax.algorithms.counters import as_dict
 from rfqd_jax.config import load_config
 from rfqd_jax.state import compose_pose
 from rfqd_jax.world import BehaviourResult, World, make_world
+from rfqd_jax.world.seed_worlds import WorldList
 
 SMALL = [
     "model.hidden_sizes=[32, 32]", "model.model_step=10", "model.max_epochs=10", "model.replay_capacity=4000",
@@ -129,17 +131,17 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if not float(composed_distance(arena, zone, jnp.zeros(2))) > 0:
         parser.error(f"--zone {args.zone}: the start (0, 0) must lie outside the zone")
     world = ZoneWorld(make_world(config, columns=arenas.columns(arena)), arena, args.zone)
-    runner = Runner(config, world=world)
+    runner = Runner(config, world=WorldList([world]))  # one seed: config.seed
 
     rows = []
     print(" eval  mode       end x   end y  closest  entered  status     gradient at end")
     while not runner.done:
-        row = runner.step()
+        (row,) = runner.step()
         entry = world.log[-1]
         rows.append(row)
         print(f"{row['evaluation']:5d}  {row['mode']:9s} {row['x']:+6.2f}  {row['y']:+6.2f}  {entry['closest']:+7.3f}  "
               f"{str(entry['entered']):7s}  {row['status']:9s}  ({entry['gradient'][0]:+.2f}, {entry['gradient'][1]:+.2f})")
-    counters = runner.counters.as_dict()
+    counters = as_dict(jax.device_get(runner.state.counters), 0)
     print(f"{sum(e['entered'] for e in world.log)} of {len(rows)} behaviours entered the zone; "
           f"archive holds {int(rows[-1]['num_filled'])} gaits, {counters['recovery_steps']} recovery moves")
     return {"rows": rows, "log": world.log, "counters": counters, "arena": arena, "zone": zone}
