@@ -75,7 +75,6 @@ def _timed(call: Callable[[], object], gens_per_call: int, min_time: float) -> C
 def ours(batch: int, side: int, min_time: float) -> dict[str, Callable[[], float]]:
     """rfqd_jax.qd: ``run`` (lax.scan of CHUNK generations) and one ``fused_step`` per call."""
     from rfqd_jax import qd
-    from rfqd_jax.config import VariationConfig
 
     def scoring(params: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, dict]:
         descriptors, fitnesses = task_jax(params)
@@ -83,18 +82,16 @@ def ours(batch: int, side: int, min_time: float) -> dict[str, Callable[[], float
 
     init_key, key = jax.random.split(jax.random.key(0))
     repertoire = qd.grid_repertoire((side, side), GENES, -BOUND, BOUND)
-    variation = VariationConfig(iso_sigma=ISO_SIGMA, line_sigma=LINE_SIGMA)
-    state, _ = qd.init(repertoire, jax.random.uniform(init_key, (batch, GENES)), scoring, batch, variation)
-    holder = {"state": state, "key": key}
+    emitter = qd.IsoLineDDEmitter(batch, qd.VariationParams(iso_sigma=ISO_SIGMA, line_sigma=LINE_SIGMA))
+    state, _ = qd.init(key, repertoire, jax.random.uniform(init_key, (batch, GENES)), scoring, emitter)
+    holder = {"state": state}
 
     def scanned() -> object:
-        holder["key"], sub = jax.random.split(holder["key"])
-        holder["state"], log = qd.run(holder["state"], sub, scoring, CHUNK)
+        holder["state"], log = qd.run(holder["state"], scoring, CHUNK)
         return log
 
     def stepped() -> object:
-        holder["key"], sub = jax.random.split(holder["key"])
-        holder["state"], status = qd.fused_step(holder["state"], sub, scoring)
+        holder["state"], status = qd.fused_step(holder["state"], scoring)
         return status
 
     jax.block_until_ready(scanned())

@@ -38,7 +38,7 @@ from rfqd_jax.selection.policy import CandidateView, SelectionParams, select  # 
 
 def random_archive(key: jax.Array, filled: float) -> qd.Repertoire:
     """A 50 x 50 grid with about ``filled`` of its cells holding random elites."""
-    rep = qd.repertoire_from_config(RepertoireConfig(), 36)
+    rep = qd.repertoire_from_spec(qd.RepertoireSpec(), 36)
     n = int(filled * rep.fitnesses.shape[0])
     k1, k2, k3 = jax.random.split(key, 3)
     rep, _ = qd.add(

@@ -3,8 +3,10 @@
 What it shows: the pieces of :mod:`rfqd_jax.qd` without any robot or model. A genotype
 (G,) in [0, 1]^G gives the G joint angles of a planar arm of total length 1; the
 descriptor is where its hand ends, (x, y) in [-1, 1]^2, and the fitness asks for a smooth
-arm, ``-std(angles)`` in [-pi, 0]. A grid repertoire over the hand position, Iso+LineDD
-variation and ``map_elites.run`` (generations under one jitted ``lax.scan``) fill it.
+arm, ``-std(angles)`` in [-pi, 0]. A grid repertoire over the hand position, the Iso+LineDD
+emitter (:class:`~rfqd_jax.qd.IsoLineDDEmitter`) and ``map_elites.run`` (generations under one
+jitted ``lax.scan``) fill it; any other emitter (e.g. :class:`~rfqd_jax.qd.CMAMEEmitter`) runs
+the same way.
 
 Run it (about 10 s on a 2-core CPU, most of it compilation)::
 
@@ -23,7 +25,6 @@ import jax
 import jax.numpy as jnp
 
 from rfqd_jax import qd
-from rfqd_jax.config import VariationConfig
 
 
 def arm(genotypes: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, dict]:
@@ -50,16 +51,16 @@ def main(argv: list[str] | None = None) -> dict[str, list[float]]:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
 
-    key_init, key_run = jax.random.split(jax.random.key(args.seed))
+    key_init, key_emitter = jax.random.split(jax.random.key(args.seed))
     repertoire = qd.grid_repertoire((args.cells, args.cells), args.joints, lower=-1.0, upper=1.0)
     genotypes = jax.random.uniform(key_init, (args.init, args.joints))
-    variation = VariationConfig(iso_sigma=0.01, line_sigma=0.2)
-    state, _ = qd.init(repertoire, genotypes, arm, args.batch, variation)
+    emitter = qd.IsoLineDDEmitter(batch_size=args.batch, variation=qd.VariationParams(iso_sigma=0.01, line_sigma=0.2))
+    state, _ = qd.init(key_emitter, repertoire, genotypes, arm, emitter)
     start = qd.archive_stats(state.repertoire)
     print(f"initial   QD-score {float(start.qd_score):8.2f}  coverage {float(start.coverage):.3f}")
 
     # `arm` is passed as the same function object every time: run() compiles once for it.
-    state, log = qd.run(state, key_run, arm, args.generations)
+    state, log = qd.run(state, arm, args.generations)
     stats = jax.device_get(log.stats)
     every = max(1, args.generations // 5)
     for g in range(every - 1, args.generations, every):

@@ -140,11 +140,12 @@ class ImaginationConfig:
 
     ``emitter`` picks the optimiser (paper section "Effect of objectives in imagination"):
     ``iso_line_dd`` (the default) draws ``batch_size`` Iso+LineDD offspring per generation;
-    the ``cma_*`` emitters are CMA-ME emitters (:mod:`rfqd_jax.qd.cma_emitter`) that draw
+    the ``cma_*`` emitters are CMA-ME emitters (:mod:`rfqd_jax.qd.cma_me_emitter`) that draw
     ``cma_emitters * cma_population`` samples per generation (``batch_size`` unused) and
     maximise the model disagreement, minimise it, or go along a random direction in
     descriptor space. ``cma_emitters`` defaults to 4 so that 4 x 50 matches the 200
-    offspring of the Iso+LineDD default; ``cma_sigma0`` must be in (0, 1].
+    offspring of the Iso+LineDD default; ``cma_sigma0`` must be in (0, 1]. The emitter is built
+    by :func:`rfqd_jax.algorithms.qd_params.imagination_emitter`.
     """
 
     batch_size: int = _rng(1, 1_000_000, 200)

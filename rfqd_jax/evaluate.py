@@ -62,14 +62,15 @@ def _reexecute(config: Config, genotypes: np.ndarray, backend: str, batch: int) 
 
 def evaluate_run(run_dir: Path, backends: list[str], batch: int = 256) -> dict[str, Any]:
     """Re-execute the archive of ``run_dir`` on each backend; returns the report."""
+    from rfqd_jax.algorithms.qd_params import empty_repertoire
     from rfqd_jax.qd.metrics import archive_stats
-    from rfqd_jax.qd.repertoire import add, repertoire_from_config
+    from rfqd_jax.qd.repertoire import add
 
     config = load_config(run_dir / "config.yaml")
     archive = np.load(run_dir / "archive.npz")
     filled = np.isfinite(archive["fitnesses"])
     genotypes = archive["genotypes"][filled].astype(np.float32)
-    empty = repertoire_from_config(config.repertoire, genotypes.shape[1], config.task.descriptor_bound, config.seed)
+    empty = empty_repertoire(config, genotype_dim=genotypes.shape[1])
     own = empty.replace(
         genotypes=jnp.asarray(archive["genotypes"]),
         fitnesses=jnp.asarray(archive["fitnesses"]),

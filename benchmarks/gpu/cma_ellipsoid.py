@@ -1,6 +1,6 @@
 """Why does the CMA ellipsoid test stall on a GPU? f after 900 generations under four variants.
 
-`tests/qd/test_cma_emitter.py::test_rotated_ellipsoid_converges_and_learns_the_inverse_hessian`
+`tests/qd/test_cma_es.py::test_rotated_ellipsoid_converges_and_learns_the_inverse_hessian`
 reaches f ~ 2e-11 on the CPU but 2.6e-8 on an H100, with its objective at full
 float32. Rounding the emitter's matmul inputs to TF32 on the CPU does NOT reproduce the stall
 (1.9e-11), so this separates the remaining suspects on the GPU: all matmuls at "highest", the
@@ -9,7 +9,7 @@ Run from the repository root: ``python benchmarks/gpu/cma_ellipsoid.py``.
 
 Answer (one H100, 2026-12-13): matmuls at "highest" 2.9e-11 / 1.8e-11 (seeds 0 / 1), host eigh
 2.5e-8 / 3.6e-8, whole run on the host 1.1e-11, as in the test 2.6e-8 / 2.7e-8. So the emitter's
-own matmuls in TF32 were the cause; they now run at full float32 (``cma_emitter._matmul``), and
+own matmuls in TF32 were the cause; they now run at full float32 (``cma_es._matmul``), and
 "as in the test" should read like the "highest" row.
 """
 
@@ -22,11 +22,11 @@ import numpy as np
 
 sys.path.insert(0, "tests/qd")
 sys.path.insert(0, ".")
-import test_cma_emitter as t  # noqa: E402  (the test's own minimiser and constants)
+import test_cma_es as t  # noqa: E402  (the test's own minimiser and constants)
 
-from rfqd_jax.qd import cma_emitter  # noqa: E402
+from rfqd_jax.qd import cma_es  # noqa: E402
 
-ORIGINAL_EIGEN = cma_emitter._eigen
+ORIGINAL_EIGEN = cma_es._eigen
 
 
 def _host_eigh(cov: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -56,7 +56,7 @@ def main() -> None:
     }
     print(f"| variant ({jax.devices()[0].device_kind}) | f seed 0 | f seed 1 |\n| :--- | ---: | ---: |")
     for name, context in variants.items():
-        cma_emitter._eigen = _host_eigh if name.startswith("eigh") else ORIGINAL_EIGEN
+        cma_es._eigen = _host_eigh if name.startswith("eigh") else ORIGINAL_EIGEN
         jax.clear_caches()
         with context():
             f = final_f()

@@ -1,19 +1,18 @@
-"""QD in imagination (DA-QD): generations scored by the ensemble, on device.
+"""QD in imagination (DA-QD): the QD core's MAP-Elites loop scored by the ensemble, on device.
 
-From a copy of the real repertoire, imagined generations run inside one jitted
-``lax.while_loop`` until ``num_added`` solutions were added (new or improved cells) or
-``max_generations`` were run; no host round trip per generation. With
-``setup.batch_sharding`` each generation's offspring are split over devices before the
-ensemble scores them (the repertoire and the model stay whole on every device).
+From a copy of the real repertoire, :func:`rfqd_jax.qd.map_elites.run_until` runs imagined
+generations inside one jitted ``lax.while_loop`` until ``num_added`` solutions were added
+(new or improved cells) or ``max_generations`` were run; no host round trip per generation.
+Its scoring function is the ensemble's prediction (:func:`scoring_fn`); with
+``setup.batch_sharding`` each generation's batch is split over devices before the ensemble
+scores it (the repertoire and the model stay whole on every device).
 
-The optimiser is ``setup.imagination.emitter`` (static): Iso+LineDD offspring of uniformly
-drawn elites (DA-QD, the default), or ``cma_emitters`` CMA-ME emitters
-(:mod:`rfqd_jax.qd.cma_emitter`, vmapped over an emitter axis) whose objective is the
-predicted disagreement (``cma_max_disagreement``), its negative (``cma_min_disagreement``)
-or the projection of the predicted descriptor on the emitter's random direction
-(``cma_random_direction``); a prediction that is not valid scores ``-inf``. The emitters
-start at random elites of the real repertoire and restart at random elites of the imagined
-one.
+The emitter is ``setup.emitter`` (static), built from ``imagination.emitter`` by
+:func:`rfqd_jax.algorithms.qd_params.imagination_emitter`: Iso+LineDD offspring of uniformly
+drawn elites (DA-QD, the default), or CMA-ME distributions (:mod:`rfqd_jax.qd.cma_me_emitter`)
+that maximise the predicted disagreement, its negative or the move along a random direction
+in descriptor space; a prediction that is not valid scores ``-inf``. They start at random
+elites of the real repertoire and restart at random elites of the imagined one.
 """
 
 from __future__ import annotations
@@ -22,31 +21,42 @@ from dataclasses import dataclass
 from functools import partial
 
 import jax
-import jax.numpy as jnp
 from jax.sharding import NamedSharding
 
-from rfqd_jax.config import Config, ControllerConfig, ImaginationConfig, ModelConfig, VariationConfig
+from rfqd_jax.algorithms.qd_params import imagination_emitter
+from rfqd_jax.config import Config, ControllerConfig, ModelConfig
 from rfqd_jax.model.imagination import Prediction, imagine
 from rfqd_jax.model.training import ModelState
-from rfqd_jax.qd import cma_emitter as cma
-from rfqd_jax.qd.repertoire import AddStatus, Repertoire, add
-from rfqd_jax.qd.variation import emit
+from rfqd_jax.qd import map_elites
+from rfqd_jax.qd.emitter import Emitter, ScoringFn
+from rfqd_jax.qd.repertoire import Extras, Repertoire
 from rfqd_jax.types import Array, Params, PRNGKey
 from rfqd_jax.world.timing import BehaviourTiming
 
 
 @dataclass(frozen=True)
 class ImaginationSetup:
-    """Static settings of imagined rollouts (hashable: a jit static argument)."""
+    """Static settings of QD in imagination (hashable: a jit static argument).
+
+    Attributes:
+        model: the ensemble's settings.
+        controller: the gait controller's settings.
+        ctrl_dt: control period (s).
+        gait_steps: control steps of one imagined behaviour.
+        emitter: the QD core emitter of the imagined generations.
+        num_added: additions that end the imagination.
+        max_generations: generations that end it if the additions do not.
+        batch_sharding: how each generation's batch is split over devices (None: left to jit).
+    """
 
     model: ModelConfig
     controller: ControllerConfig
-    variation: VariationConfig
-    imagination: ImaginationConfig
     ctrl_dt: float
     gait_steps: int
+    emitter: Emitter
+    num_added: int
+    max_generations: int
     batch_sharding: NamedSharding | None = None
-    """How each generation's candidate batch is split over devices (None: left to jit)."""
 
     @classmethod
     def from_config(cls, config: Config, batch_sharding: NamedSharding | None = None) -> "ImaginationSetup":
@@ -54,10 +64,11 @@ class ImaginationSetup:
         return cls(
             model=config.model,
             controller=config.controller,
-            variation=config.variation,
-            imagination=config.imagination,
             ctrl_dt=config.world.ctrl_dt,
             gait_steps=BehaviourTiming.from_config(config.world).gait_steps,
+            emitter=imagination_emitter(config.imagination, config.variation),
+            num_added=config.imagination.num_added,
+            max_generations=config.imagination.max_generations,
             batch_sharding=batch_sharding,
         )
 
@@ -67,26 +78,31 @@ def predict(model_state: ModelState, params: Params, start_state: Array, setup: 
     return imagine(model_state, params, start_state, setup.model, setup.controller, setup.ctrl_dt, setup.gait_steps)
 
 
-def _score_and_add(
-    repertoire: Repertoire, offspring: Array, model_state: ModelState, start_state: Array, setup: ImaginationSetup
-) -> tuple[Repertoire, Array, Prediction]:
-    """Predict offspring (B, 36) and add them; returns the repertoire, AddStatus (B,) and the prediction."""
-    if setup.batch_sharding is not None:
-        offspring = jax.lax.with_sharding_constraint(offspring, setup.batch_sharding)
-    pred = predict(model_state, offspring, start_state, setup)
-    extras = {"disagreement": pred.disagreement, "local_end_pose": pred.final_pose}
-    repertoire, status = add(repertoire, offspring, pred.descriptor, pred.fitness, extras, pred.valid)
-    return repertoire, status, pred
+def scoring_fn(model_state: ModelState, start_state: Array, setup: ImaginationSetup) -> ScoringFn:
+    """The QD core's scoring function of the ensemble's predictions from ``start_state`` (46,).
+
+    Genotypes (B, 36) -> the predicted descriptors (B, 2), fitnesses (B,) and validity (B,),
+    extras ``disagreement`` (B,) and ``local_end_pose`` (B, 3) (the real archive's extras).
+    """
+
+    def score(genotypes: Array) -> tuple[Array, Array, Array, Extras]:
+        if setup.batch_sharding is not None:
+            genotypes = jax.lax.with_sharding_constraint(genotypes, setup.batch_sharding)
+        pred = predict(model_state, genotypes, start_state, setup)
+        extras = {"disagreement": pred.disagreement, "local_end_pose": pred.final_pose}
+        return pred.descriptor, pred.fitness, pred.valid, extras
+
+    return score
 
 
 @partial(jax.jit, static_argnames="setup")
 def imagined_repertoire(
     key: PRNGKey, real: Repertoire, model_state: ModelState, start_state: Array, setup: ImaginationSetup
 ) -> tuple[Repertoire, Array, Array]:
-    """Run QD in imagination from ``real`` with the optimiser of ``setup.imagination.emitter``.
+    """Run QD in imagination from ``real`` with ``setup.emitter``.
 
     Args:
-        key: PRNG key.
+        key: PRNG key (the emitter's).
         real: the real repertoire (extras ``disagreement`` (C,), ``local_end_pose`` (C, 3)).
         model_state: the trained ensemble.
         start_state: (46,) model state every imagined behaviour starts from.
@@ -96,88 +112,7 @@ def imagined_repertoire(
         The imagined repertoire (extras ``disagreement`` and ``local_end_pose`` filled with
         predictions), the number of additions () and the number of generations ().
     """
-    if setup.imagination.emitter == "iso_line_dd":
-        return _iso_line_dd(key, real, model_state, start_state, setup)
-    return _cma_me(key, real, model_state, start_state, setup)
-
-
-def _iso_line_dd(
-    key: PRNGKey, real: Repertoire, model_state: ModelState, start_state: Array, setup: ImaginationSetup
-) -> tuple[Repertoire, Array, Array]:
-    """Iso+LineDD generations of ``batch_size`` offspring (see :func:`imagined_repertoire`)."""
-    cfg = setup.imagination
-
-    def cond(carry: tuple[Repertoire, Array, Array, PRNGKey]) -> Array:
-        _, added, generations, _ = carry
-        return (added < cfg.num_added) & (generations < cfg.max_generations)
-
-    def body(carry: tuple[Repertoire, Array, Array, PRNGKey]) -> tuple[Repertoire, Array, Array, PRNGKey]:
-        repertoire, added, generations, k = carry
-        k, sub = jax.random.split(k)
-        offspring = emit(sub, repertoire, cfg.batch_size, setup.variation)
-        repertoire, status, _ = _score_and_add(repertoire, offspring, model_state, start_state, setup)
-        return repertoire, added + jnp.sum(status != AddStatus.NOT_ADDED), generations + 1, k
-
-    init = (real, jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32), key)
-    repertoire, added, generations, _ = jax.lax.while_loop(cond, body, init)
-    return repertoire, added, generations
-
-
-def emitter_objective(emitter: str, states: cma.CMAState, pred: Prediction) -> Array:
-    """Objective (E, lambda) to maximise of predictions of E x lambda samples (batch axis flattened).
-
-    Args:
-        emitter: one of the ``cma_*`` choices of ``ImaginationConfig.emitter``.
-        states: the E emitters (leading axis E) that drew the samples.
-        pred: the prediction of the E * lambda samples, emitter-major.
-
-    Returns:
-        (E, lambda) objective values; ``-inf`` where the prediction is not valid.
-    """
-    num_emitters = states.mean.shape[0]
-    if emitter == "cma_max_disagreement":
-        value = pred.disagreement
-    elif emitter == "cma_min_disagreement":
-        value = -pred.disagreement
-    elif emitter == "cma_random_direction":
-        descriptors = pred.descriptor.reshape(num_emitters, -1, pred.descriptor.shape[-1])
-        value = jax.vmap(cma.direction_objective)(states, descriptors).reshape(-1)
-    else:
-        raise ValueError(f"unknown CMA emitter {emitter!r}")
-    value = jnp.where(pred.valid & jnp.isfinite(value), value, -jnp.inf)
-    return value.reshape(num_emitters, -1)
-
-
-# (imagined repertoire, E emitter states, additions (), generations (), key)
-_CMACarry = tuple[Repertoire, cma.CMAState, Array, Array, PRNGKey]
-
-
-def _cma_me(
-    key: PRNGKey, real: Repertoire, model_state: ModelState, start_state: Array, setup: ImaginationSetup
-) -> tuple[Repertoire, Array, Array]:
-    """CMA-ME generations of ``cma_emitters`` x ``cma_population`` samples (see :func:`imagined_repertoire`)."""
-    cfg = setup.imagination
-    num_emitters, genotype_dim = cfg.cma_emitters, real.genotypes.shape[1]
-    hp = cma.cma_hyperparameters(genotype_dim, cfg.cma_population, cfg.cma_sigma0)
-    init_key, loop_key = jax.random.split(key)
-    states = jax.vmap(cma.init, in_axes=(0, None, None))(jax.random.split(init_key, num_emitters), real, hp)
-
-    def cond(carry: _CMACarry) -> Array:
-        _, _, added, generations, _ = carry
-        return (added < cfg.num_added) & (generations < cfg.max_generations)
-
-    def body(carry: _CMACarry) -> _CMACarry:
-        repertoire, states, added, generations, k = carry
-        k, ask_key, tell_key = jax.random.split(k, 3)
-        samples = jax.vmap(cma.ask)(states, jax.random.split(ask_key, num_emitters))  # (E, lambda, G)
-        offspring = cma.to_genotypes(samples.reshape(-1, genotype_dim))
-        repertoire, status, pred = _score_and_add(repertoire, offspring, model_state, start_state, setup)
-        objective = emitter_objective(cfg.emitter, states, pred)
-        tell = jax.vmap(cma.tell, in_axes=(0, 0, 0, 0, None, 0))
-        status = status.reshape(num_emitters, -1)
-        states = tell(states, samples, objective, status, repertoire, jax.random.split(tell_key, num_emitters))
-        return repertoire, states, added + jnp.sum(status != AddStatus.NOT_ADDED), generations + 1, k
-
-    init = (real, states, jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32), loop_key)
-    repertoire, _, added, generations, _ = jax.lax.while_loop(cond, body, init)
-    return repertoire, added, generations
+    state = map_elites.start(key, real, setup.emitter)
+    score = scoring_fn(model_state, start_state, setup)
+    state, added, generations = map_elites.run_until(state, score, setup.num_added, setup.max_generations)
+    return state.repertoire, added, generations

@@ -1,13 +1,29 @@
-"""Quality-Diversity core: repertoire, Iso+LineDD variation, metrics and MAP-Elites."""
+"""Quality-Diversity core: repertoire, emitters (Iso+LineDD, CMA-ME), metrics and MAP-Elites.
 
+It depends on nothing of the application: its settings are its own small frozen dataclasses
+(:class:`VariationParams`, :class:`RepertoireSpec`, the emitters), which
+:mod:`rfqd_jax.algorithms.qd_params` builds from a run config.
+"""
+
+from rfqd_jax.qd.cma_me_emitter import (
+    CMAMEEmitter,
+    CMAMEState,
+    DirectionObjective,
+    ExtraObjective,
+    FitnessObjective,
+    Objective,
+)
+from rfqd_jax.qd.emitter import Emitter, EmitterState, Scores, ScoringFn
+from rfqd_jax.qd.iso_line_dd_emitter import IsoLineDDEmitter, IsoLineDDState
 from rfqd_jax.qd.map_elites import (
     GenerationLog,
     MapElitesState,
-    ScoringFn,
     ask,
     fused_step,
     init,
     run,
+    run_until,
+    start,
     step,
     tell,
 )
@@ -16,6 +32,7 @@ from rfqd_jax.qd.repertoire import (
     AddStatus,
     Extras,
     Repertoire,
+    RepertoireSpec,
     add,
     cell_index,
     cvt_repertoire,
@@ -27,18 +44,32 @@ from rfqd_jax.qd.repertoire import (
     novelty,
     num_filled,
     repertoire_from_config,
+    repertoire_from_spec,
     sample_parents,
 )
-from rfqd_jax.qd.variation import emit, iso_line_dd
+from rfqd_jax.qd.variation import VariationParams, emit, iso_line_dd
 
 __all__ = [
     "AddStatus",
     "ArchiveStats",
+    "CMAMEEmitter",
+    "CMAMEState",
+    "DirectionObjective",
+    "Emitter",
+    "EmitterState",
+    "ExtraObjective",
     "Extras",
+    "FitnessObjective",
     "GenerationLog",
+    "IsoLineDDEmitter",
+    "IsoLineDDState",
     "MapElitesState",
+    "Objective",
     "Repertoire",
+    "RepertoireSpec",
+    "Scores",
     "ScoringFn",
+    "VariationParams",
     "add",
     "archive_stats",
     "ask",
@@ -56,8 +87,11 @@ __all__ = [
     "novelty",
     "num_filled",
     "repertoire_from_config",
+    "repertoire_from_spec",
     "run",
+    "run_until",
     "sample_parents",
+    "start",
     "step",
     "tell",
 ]

@@ -1,50 +1,50 @@
-"""MAP-Elites with Iso+LineDD: batched generations and a one-offspring ask/tell interface.
+"""MAP-Elites with any emitter and any scoring function: one generation, scanned or until enough additions.
 
-A scoring function maps a batch of genotypes to what :func:`~rfqd_jax.qd.repertoire.add`
-needs: ``params (B, G) -> (descriptors (B, D), fitnesses (B,), valid (B,) bool, extras)``,
-``extras`` a dict of (B, ...) arrays matching the repertoire's extras.
+A generation asks the emitter (:class:`~rfqd_jax.qd.emitter.Emitter`) for a batch, scores
+it with a :data:`~rfqd_jax.qd.emitter.ScoringFn`, adds it to the archive and tells the
+emitter what the archive took.
 
-* :func:`step` runs emission and insertion as jitted functions and calls the scoring function
-  as given, so it may be anything (a jitted MJX batch, a Python loop).
-* :func:`fused_step` traces emission, scoring and insertion into one jitted function and
-  :func:`run` scans it over generations; both need a pure-JAX scoring function and are
-  compiled once per scoring function object (pass the same object, not a fresh lambda).
-* :func:`ask` / :func:`tell` serve the sequential reset-free loop: one offspring, fixed shapes,
-  so repeated calls never recompile.
+* :func:`step` runs the emission and the insertion as jitted functions and calls the scoring
+  function as given, so it may be anything (a jitted MJX batch, a Python loop).
+* :func:`fused_step` traces a whole generation into one jitted function and :func:`run` scans
+  it over generations; both need a pure-JAX scoring function and compile once per scoring
+  function object (pass the same object, not a fresh lambda).
+* :func:`run_until` repeats generations in a ``lax.while_loop`` until enough solutions were
+  added or a generation cap is reached; it is traced by its caller's jit, so its scoring
+  function may close over traced arrays (QD in imagination scores with a model's weights).
+* :func:`ask` / :func:`tell` serve the sequential reset-free loop: one Iso+LineDD offspring,
+  fixed shapes, so repeated calls never recompile.
 """
 
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 
-from rfqd_jax.config import VariationConfig
+from rfqd_jax.qd.emitter import Emitter, EmitterState, Scores, ScoringFn
 from rfqd_jax.qd.metrics import ArchiveStats, archive_stats
 from rfqd_jax.qd.repertoire import AddStatus, Extras, Repertoire, add
-from rfqd_jax.qd.variation import emit
+from rfqd_jax.qd.variation import VariationParams, emit
 from rfqd_jax.types import Array, PRNGKey
-
-ScoringFn = Callable[[Array], tuple[Array, Array, Array, Extras]]
 
 
 class MapElitesState(struct.PyTreeNode):
-    """The archive and generation counter of a batched MAP-Elites run.
+    """The archive, the emitter's state and the generation counter of a MAP-Elites run.
 
     Attributes:
         repertoire: the archive.
-        generation: () int32, generations done since :func:`init`.
-        batch_size: offspring per generation, B (static).
-        variation: Iso+LineDD settings (static).
+        emitter_state: the emitter's state (its PRNG key included).
+        generation: () int32, generations done since :func:`start`.
+        emitter: the emitter (static).
     """
 
     repertoire: Repertoire
+    emitter_state: EmitterState
     generation: Array
-    batch_size: int = struct.field(pytree_node=False, default=200)
-    variation: VariationConfig = struct.field(pytree_node=False, default=VariationConfig())
+    emitter: Emitter = struct.field(pytree_node=False)
 
 
 class GenerationLog(struct.PyTreeNode):
@@ -61,69 +61,71 @@ class GenerationLog(struct.PyTreeNode):
     num_improved: Array
 
 
+def start(key: PRNGKey, repertoire: Repertoire, emitter: Emitter) -> MapElitesState:
+    """A run on ``repertoire`` as it is (generation 0), the emitter initialised on it with ``key``."""
+    return MapElitesState(repertoire, emitter.init(key, repertoire), jnp.zeros((), jnp.int32), emitter)
+
+
 def init(
-    repertoire: Repertoire,
-    genotypes: Array,
-    scoring_fn: ScoringFn,
-    batch_size: int,
-    variation: VariationConfig = VariationConfig(),
+    key: PRNGKey, repertoire: Repertoire, genotypes: Array, scoring_fn: ScoringFn, emitter: Emitter
 ) -> tuple[MapElitesState, Array]:
-    """Score initial genotypes (N, G) and add them to ``repertoire``.
+    """Score initial genotypes (N, G), add them to ``repertoire``, then :func:`start` on it.
 
     Returns:
         The state and the (N,) int8 add status of the initial genotypes.
     """
     descriptors, fitnesses, valid, extras = scoring_fn(genotypes)
     repertoire, status = add(repertoire, genotypes, descriptors, fitnesses, extras, valid)
-    state = MapElitesState(repertoire, jnp.zeros((), jnp.int32), batch_size, variation)
-    return state, status
+    return start(key, repertoire, emitter), status
+
+
+@jax.jit
+def _emit(state: MapElitesState) -> tuple[Array, EmitterState]:
+    return state.emitter.emit(state.repertoire, state.emitter_state)
 
 
 @jax.jit
 def _insert(
-    state: MapElitesState, genotypes: Array, descriptors: Array, fitnesses: Array, valid: Array, extras: Extras
+    state: MapElitesState, emitter_state: EmitterState, genotypes: Array, scores: Scores
 ) -> tuple[MapElitesState, Array]:
+    descriptors, fitnesses, valid, extras = scores
     repertoire, status = add(state.repertoire, genotypes, descriptors, fitnesses, extras, valid)
-    return state.replace(repertoire=repertoire, generation=state.generation + 1), status
+    emitter_state = state.emitter.state_update(emitter_state, repertoire, genotypes, scores, status)
+    return state.replace(repertoire=repertoire, emitter_state=emitter_state, generation=state.generation + 1), status
 
 
-def step(state: MapElitesState, key: PRNGKey, scoring_fn: ScoringFn) -> tuple[MapElitesState, Array]:
-    """One generation: jitted emission, ``scoring_fn`` called as given, jitted insertion.
+def step(state: MapElitesState, scoring_fn: ScoringFn) -> tuple[MapElitesState, Array]:
+    """One generation: jitted emission, ``scoring_fn`` called as given, jitted insertion and emitter update.
 
-    Traced inside :func:`fused_step` and :func:`run`, the same code becomes one function.
+    Traced inside :func:`fused_step`, :func:`run` and :func:`run_until`, the same code becomes one function.
 
     Returns:
-        The new state and the (B,) int8 add status of the offspring.
+        The new state and the (B,) int8 add status of the batch.
     """
-    offspring = emit(key, state.repertoire, state.batch_size, state.variation)
-    descriptors, fitnesses, valid, extras = scoring_fn(offspring)
-    return _insert(state, offspring, descriptors, fitnesses, valid, extras)
+    genotypes, emitter_state = _emit(state)
+    return _insert(state, emitter_state, genotypes, Scores(*scoring_fn(genotypes)))
 
 
 @functools.partial(jax.jit, static_argnames="scoring_fn")
-def fused_step(state: MapElitesState, key: PRNGKey, scoring_fn: ScoringFn) -> tuple[MapElitesState, Array]:
-    """One generation (emit + score + add) as a single jitted function.
+def fused_step(state: MapElitesState, scoring_fn: ScoringFn) -> tuple[MapElitesState, Array]:
+    """One generation (emit + score + add + emitter update) as a single jitted function.
 
     Args:
         state: the run state.
-        key: PRNG key.
         scoring_fn: pure-JAX scoring function (static: compiled once per function object).
 
     Returns:
-        The new state and the (B,) int8 add status of the offspring.
+        The new state and the (B,) int8 add status of the batch.
     """
-    return step(state, key, scoring_fn)
+    return step(state, scoring_fn)
 
 
 @functools.partial(jax.jit, static_argnames=("scoring_fn", "num_generations"))
-def run(
-    state: MapElitesState, key: PRNGKey, scoring_fn: ScoringFn, num_generations: int
-) -> tuple[MapElitesState, GenerationLog]:
+def run(state: MapElitesState, scoring_fn: ScoringFn, num_generations: int) -> tuple[MapElitesState, GenerationLog]:
     """``num_generations`` fused generations under one ``lax.scan``.
 
     Args:
         state: the run state.
-        key: PRNG key, split once per generation.
         scoring_fn: pure-JAX scoring function (static).
         num_generations: T (static).
 
@@ -131,8 +133,8 @@ def run(
         The final state and a :class:`GenerationLog` with leading axis T.
     """
 
-    def body(carry: MapElitesState, gen_key: PRNGKey) -> tuple[MapElitesState, GenerationLog]:
-        carry, status = step(carry, gen_key, scoring_fn)
+    def body(carry: MapElitesState, _: None) -> tuple[MapElitesState, GenerationLog]:
+        carry, status = step(carry, scoring_fn)
         log = GenerationLog(
             stats=archive_stats(carry.repertoire),
             num_new=jnp.sum(status == AddStatus.NEW, dtype=jnp.int32),
@@ -140,11 +142,44 @@ def run(
         )
         return carry, log
 
-    return jax.lax.scan(body, state, jax.random.split(key, num_generations))
+    return jax.lax.scan(body, state, None, length=num_generations)
+
+
+def run_until(
+    state: MapElitesState, scoring_fn: ScoringFn, num_added: int | Array, max_generations: int | Array
+) -> tuple[MapElitesState, Array, Array]:
+    """Generations under one ``lax.while_loop`` until ``num_added`` additions or ``max_generations``.
+
+    An addition is a batch entry that filled a cell or replaced its elite; the loop stops
+    after the generation that brings the additions to ``num_added`` or more. Not jitted
+    itself: call it inside a jitted function (the scoring function is traced there).
+
+    Args:
+        state: the run state.
+        scoring_fn: pure-JAX scoring function; it may close over the caller's traced arrays.
+        num_added: additions to stop at.
+        max_generations: generations to stop at.
+
+    Returns:
+        The final state, the () int32 additions and the () int32 generations of this call.
+    """
+    first = state.generation
+
+    def cond(carry: tuple[MapElitesState, Array]) -> Array:
+        carry_state, added = carry
+        return (added < num_added) & (carry_state.generation - first < max_generations)
+
+    def body(carry: tuple[MapElitesState, Array]) -> tuple[MapElitesState, Array]:
+        carry_state, added = carry
+        carry_state, status = step(carry_state, scoring_fn)
+        return carry_state, added + jnp.sum(status != AddStatus.NOT_ADDED)
+
+    state, added = jax.lax.while_loop(cond, body, (state, jnp.zeros((), jnp.int32)))
+    return state, added, state.generation - first
 
 
 @functools.partial(jax.jit, static_argnames="variation")
-def ask(key: PRNGKey, repertoire: Repertoire, variation: VariationConfig = VariationConfig()) -> Array:
+def ask(key: PRNGKey, repertoire: Repertoire, variation: VariationParams = VariationParams()) -> Array:
     """One Iso+LineDD offspring of two parents drawn from the archive.
 
     Returns:

@@ -19,6 +19,7 @@ import enum
 import functools
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Literal
 
 import jax
@@ -26,7 +27,6 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from rfqd_jax.config import RepertoireConfig
 from rfqd_jax.types import Array, PRNGKey
 
 Extras = dict[str, Array]
@@ -235,27 +235,49 @@ def cvt_repertoire(
     return _empty(centroids, genotype_dim, extras, kind="cvt", resolution=(), lower=lo, upper=hi)
 
 
-def repertoire_from_config(
-    config: RepertoireConfig,
+@dataclass(frozen=True)
+class RepertoireSpec:
+    """The layout of an archive: a grid of ``resolution`` cells or a CVT of ``num_centroids``.
+
+    Attributes:
+        kind: ``"grid"`` or ``"cvt"``.
+        resolution: cells per descriptor axis of a grid; its length is D for both kinds.
+        num_centroids: C of a CVT.
+        cvt_samples: uniform samples k-means places a CVT's centroids by.
+    """
+
+    kind: Literal["grid", "cvt"] = "grid"
+    resolution: tuple[int, ...] = (50, 50)
+    num_centroids: int = 2500
+    cvt_samples: int = 50_000
+
+
+def repertoire_from_spec(
+    spec: RepertoireSpec,
     genotype_dim: int,
     descriptor_bound: float = 1.5,
     seed: int = 0,
     extras: Mapping[str, jax.typing.ArrayLike] | None = None,
 ) -> Repertoire:
-    """An empty repertoire over ``[-descriptor_bound, descriptor_bound]^D``, D = len(config.resolution).
+    """An empty repertoire over ``[-descriptor_bound, descriptor_bound]^D``, D = len(spec.resolution).
 
     Args:
-        config: kind, grid resolution, CVT centroids and samples.
+        spec: the layout (any object with :class:`RepertoireSpec`'s four fields).
         genotype_dim: G.
-        descriptor_bound: half-width of the descriptor box (TaskConfig.descriptor_bound).
+        descriptor_bound: half-width of the descriptor box.
         seed: CVT sample seed (unused by a grid).
         extras: as in :func:`grid_repertoire`.
     """
-    dim = len(config.resolution)
+    dim = len(spec.resolution)
     lower, upper = (-descriptor_bound,) * dim, (descriptor_bound,) * dim
-    if config.kind == "grid":
-        return grid_repertoire(config.resolution, genotype_dim, lower, upper, extras)
-    return cvt_repertoire(config.num_centroids, config.cvt_samples, genotype_dim, lower, upper, seed, extras)
+    if spec.kind == "grid":
+        return grid_repertoire(spec.resolution, genotype_dim, lower, upper, extras)
+    return cvt_repertoire(spec.num_centroids, spec.cvt_samples, genotype_dim, lower, upper, seed, extras)
+
+
+repertoire_from_config = repertoire_from_spec
+"""Alias of :func:`repertoire_from_spec`, called with the application's ``RepertoireConfig`` (the
+same four fields); :func:`rfqd_jax.algorithms.qd_params.empty_repertoire` builds a run's archive."""
 
 
 def cell_index(repertoire: Repertoire, descriptors: Array) -> Array:

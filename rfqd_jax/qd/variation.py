@@ -3,13 +3,26 @@
 from __future__ import annotations
 
 import functools
+from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
 
-from rfqd_jax.config import VariationConfig
 from rfqd_jax.qd.repertoire import Repertoire, is_filled, sample_cells
 from rfqd_jax.types import Array, PRNGKey
+
+
+@dataclass(frozen=True)
+class VariationParams:
+    """The two standard deviations of Iso+LineDD (hashable: a jit static argument).
+
+    Attributes:
+        iso_sigma: per-gene isotropic noise.
+        line_sigma: step along the line between the two parents.
+    """
+
+    iso_sigma: float = 0.01
+    line_sigma: float = 0.2
 
 
 def iso_line_dd(key: PRNGKey, x: Array, y: Array, iso_sigma: float | Array, line_sigma: float | Array) -> Array:
@@ -33,15 +46,15 @@ def iso_line_dd(key: PRNGKey, x: Array, y: Array, iso_sigma: float | Array, line
     return jnp.clip(x + iso + line * (y - x), 0.0, 1.0)
 
 
-@functools.partial(jax.jit, static_argnames=("batch_size", "config"))
-def emit(key: PRNGKey, repertoire: Repertoire, batch_size: int, config: VariationConfig) -> Array:
+@functools.partial(jax.jit, static_argnames=("batch_size", "params"))
+def emit(key: PRNGKey, repertoire: Repertoire, batch_size: int, params: VariationParams) -> Array:
     """A batch of Iso+LineDD offspring of parents drawn uniformly from the filled cells.
 
     Args:
         key: PRNG key.
         repertoire: the archive (an empty one gives NaN offspring, see :func:`sample_parents`).
         batch_size: B.
-        config: iso_sigma and line_sigma.
+        params: iso_sigma and line_sigma.
 
     Returns:
         (B, G) offspring.
@@ -52,7 +65,7 @@ def emit(key: PRNGKey, repertoire: Repertoire, batch_size: int, config: Variatio
     def vary() -> Array:
         # Two gathers, not one of 2B rows then slices: XLA:CPU fuses the former far better.
         x, y = repertoire.genotypes[cells[0]], repertoire.genotypes[cells[1]]
-        return iso_line_dd(noise_key, x, y, config.iso_sigma, config.line_sigma)
+        return iso_line_dd(noise_key, x, y, params.iso_sigma, params.line_sigma)
 
     def no_parents() -> Array:
         return jnp.full((batch_size, repertoire.genotypes.shape[1]), jnp.nan, repertoire.genotypes.dtype)

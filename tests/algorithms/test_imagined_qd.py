@@ -1,4 +1,5 @@
-"""QD in imagination with CMA-ME emitters: the objective steers the candidates' disagreement."""
+"""QD in imagination with CMA-ME emitters: the objective steers the candidates' disagreement;
+the run config's emitter settings become the QD core's emitters."""
 
 from __future__ import annotations
 
@@ -9,12 +10,16 @@ import jax.numpy as jnp
 import numpy as np
 
 from rfqd_jax.algorithms.candidates import candidates_from_imagination
-from rfqd_jax.algorithms.imagined_qd import ImaginationSetup, emitter_objective, imagined_repertoire, predict
+from rfqd_jax.algorithms.imagined_qd import ImaginationSetup, imagined_repertoire, predict, scoring_fn
+from rfqd_jax.algorithms.qd_params import CMA_OBJECTIVES, empty_repertoire
 from rfqd_jax.config import load_config
-from rfqd_jax.model.imagination import Prediction
 from rfqd_jax.model.training import ModelState, init_model_state
-from rfqd_jax.qd import cma_emitter as cma
-from rfqd_jax.qd.repertoire import Repertoire, add, grid_repertoire, repertoire_from_config
+from rfqd_jax.qd import cma_es as cma
+from rfqd_jax.qd.cma_me_emitter import CMAMEEmitter, objective_values
+from rfqd_jax.qd.emitter import Scores
+from rfqd_jax.qd.iso_line_dd_emitter import IsoLineDDEmitter
+from rfqd_jax.qd.repertoire import Repertoire, add, grid_repertoire
+from rfqd_jax.qd.variation import VariationParams
 from tests.helpers import compilations
 
 SMALL = [
@@ -38,7 +43,7 @@ def world(seed: int) -> tuple[Repertoire, ModelState]:
     config = load_config(overrides=SMALL)
     model_state = init_model_state(jax.random.key(10 + seed), config.model)
     extras = {"disagreement": jnp.zeros(()), "local_end_pose": jnp.zeros((3,))}
-    real = repertoire_from_config(config.repertoire, 36, config.task.descriptor_bound, 0, extras)
+    real = empty_repertoire(config, extras)
     genotypes = jax.random.uniform(jax.random.key(20 + seed), (100, 36))
     pred = predict(model_state, genotypes, START, setup("iso_line_dd"))
     extras = {"disagreement": pred.disagreement, "local_end_pose": pred.final_pose}
@@ -77,30 +82,45 @@ def test_cma_imagination_compiles_once_and_depends_only_on_its_inputs() -> None:
     np.testing.assert_array_equal(first, again)
 
 
+def test_the_config_chooses_the_emitter_and_its_objective() -> None:
+    iso = setup("iso_line_dd")
+    assert iso.emitter == IsoLineDDEmitter(batch_size=200, variation=VariationParams(0.01, 0.2))
+    assert (iso.num_added, iso.max_generations) == (100000, 30)
+    for name, objective in CMA_OBJECTIVES.items():
+        assert setup(name).emitter == CMAMEEmitter(num_emitters=2, population=50, sigma0=0.01, objective=objective)
+        assert setup(name).emitter.batch_size == 100
+
+
+def test_scoring_fn_is_the_prediction_with_the_archive_extras() -> None:
+    real, model_state = world(0)
+    genotypes = real.genotypes[:5]
+    descriptors, fitnesses, valid, extras = scoring_fn(model_state, START, setup("iso_line_dd"))(genotypes)
+    pred = predict(model_state, genotypes, START, setup("iso_line_dd"))
+    for got, want in [(descriptors, pred.descriptor), (fitnesses, pred.fitness), (valid, pred.valid)]:
+        np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+    assert set(extras) == set(real.extras)
+    np.testing.assert_array_equal(np.asarray(extras["local_end_pose"]), np.asarray(pred.final_pose))
+
+
 def test_emitter_objectives() -> None:
     rep = grid_repertoire((2, 2), 36, -1.0, 1.0)
     rep, _ = add(rep, jnp.full((1, 36), 0.5), jnp.array([[0.3, -0.2]]), jnp.zeros(1))
     hp = cma.cma_hyperparameters(36, 3, 0.01)
     states = jax.vmap(cma.init, in_axes=(0, None, None))(jax.random.split(jax.random.key(0), 2), rep, hp)
     descriptor = jnp.array([[0.3, -0.2], [1.3, -0.2], [0.3, 0.8], [0.0, 0.0], [1.0, 1.0], [-1.0, 0.5]])
-    pred = Prediction(
-        final_pose=jnp.zeros((6, 3)),
-        member_final_pose=jnp.zeros((6, 4, 3)),
-        descriptor=descriptor,
-        fitness=jnp.zeros(6),
-        disagreement=jnp.array([1.0, 2.0, jnp.nan, 4.0, 5.0, 6.0]),
+    scores = Scores(
+        descriptors=descriptor,
+        fitnesses=jnp.zeros(6),
         valid=jnp.array([True, True, True, True, False, True]),
+        extras={"disagreement": jnp.array([1.0, 2.0, jnp.nan, 4.0, 5.0, 6.0]), "local_end_pose": jnp.zeros((6, 3))},
     )
     d = np.asarray(states.direction)
     # Emitter 0 drew samples 0-2, emitter 1 samples 3-5; both started at the elite (0.3, -0.2).
     displacement = np.asarray(descriptor).reshape(2, 3, 2) - np.array([0.3, -0.2])
     projection = np.einsum("ebd,ed->eb", displacement, d)
     projection[1, 1] = -np.inf  # not valid
-    np.testing.assert_allclose(np.asarray(emitter_objective("cma_random_direction", states, pred)), projection, atol=1e-6)
+    values = {name: np.asarray(objective_values(o, states, scores)) for name, o in CMA_OBJECTIVES.items()}
+    np.testing.assert_allclose(values["cma_random_direction"], projection, atol=1e-6)
     inf = np.inf
-    np.testing.assert_array_equal(
-        np.asarray(emitter_objective("cma_max_disagreement", states, pred)), [[1, 2, -inf], [4, -inf, 6]]
-    )
-    np.testing.assert_array_equal(
-        np.asarray(emitter_objective("cma_min_disagreement", states, pred)), [[-1, -2, -inf], [-4, -inf, -6]]
-    )
+    np.testing.assert_array_equal(values["cma_max_disagreement"], [[1, 2, -inf], [4, -inf, 6]])
+    np.testing.assert_array_equal(values["cma_min_disagreement"], [[-1, -2, -inf], [-4, -inf, -6]])

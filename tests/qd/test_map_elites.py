@@ -1,5 +1,6 @@
-"""MAP-Elites on a cheap analytic 36-D task: coverage reached, equivalence of the drivers,
-ask/tell semantics, and no recompilation across calls of the same shapes."""
+"""MAP-Elites on a cheap analytic 36-D task: coverage reached, equivalence of the drivers
+(step, fused_step, run, run_until) for both emitters, ask/tell semantics, and no
+recompilation across calls of the same shapes."""
 
 from __future__ import annotations
 
@@ -10,9 +11,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rfqd_jax.config import VariationConfig
 from rfqd_jax.qd import (
     AddStatus,
+    CMAMEEmitter,
+    IsoLineDDEmitter,
+    VariationParams,
     add,
     archive_stats,
     ask,
@@ -21,6 +24,8 @@ from rfqd_jax.qd import (
     init,
     num_filled,
     run,
+    run_until,
+    start,
     step,
     tell,
 )
@@ -47,34 +52,34 @@ def numpy_task(params: jax.Array) -> tuple[np.ndarray, np.ndarray, np.ndarray, d
 
 
 BATCH = 100
+EMITTERS = {"iso_line_dd": IsoLineDDEmitter(BATCH), "cma_me": CMAMEEmitter(num_emitters=2, population=50, sigma0=0.05)}
 
 
 @pytest.fixture(scope="module")
 def started():
-    """Initial state from 100 random genotypes (seed 0) and the key for the generations."""
-    init_key, run_key = jax.random.split(jax.random.key(0))
+    """Initial state from 100 random genotypes (seed 0), Iso+LineDD offspring of 100 per generation."""
+    init_key, emitter_key = jax.random.split(jax.random.key(0))
     genotypes = jax.random.uniform(init_key, (BATCH, GENES))
-    state, status = init(grid_repertoire((50, 50), GENES), genotypes, analytic_task, BATCH)
-    return state, status, run_key
+    return init(emitter_key, grid_repertoire((50, 50), GENES), genotypes, analytic_task, EMITTERS["iso_line_dd"])
 
 
 @pytest.fixture(scope="module")
 def ran(started):
     """400 scanned generations from ``started``."""
-    state, _, key = started
-    return run(state, key, analytic_task, 400)
+    state, _ = started
+    return run(state, analytic_task, 400)
 
 
 def test_map_elites_reaches_measured_coverage_on_analytic_task(started, ran) -> None:
-    state, status, _ = started
+    state, status = started
     start = archive_stats(state.repertoire)
     assert int(start.num_filled) == int(jnp.sum(status == AddStatus.NEW))
     assert float(start.coverage) < 0.05  # measured 0.0328: 82 cells from 100 random genotypes
     final_state, log = ran
     coverage = np.asarray(log.stats.coverage)
-    # Measured 2026-12-13 (CPU): 0.876 for this seed; min 0.859, median 0.933 over seeds 0-19.
+    # Measured 2026-12-22 (CPU): 0.928 for this seed; min 0.892, median 0.927 over seeds 0-19.
     assert coverage[-1] >= 0.80
-    assert coverage[99] >= 0.30  # measured 0.488 after 100 generations
+    assert coverage[99] >= 0.30  # measured 0.493 after 100 generations
     assert np.all(np.diff(coverage) >= 0) and np.all(np.diff(np.asarray(log.stats.qd_score)) >= 0)
     filled = int(start.num_filled) + np.cumsum(np.asarray(log.num_new))
     np.testing.assert_array_equal(np.asarray(log.stats.num_filled), filled)
@@ -83,31 +88,61 @@ def test_map_elites_reaches_measured_coverage_on_analytic_task(started, ran) -> 
     assert float(archive_stats(final_state.repertoire).coverage) == coverage[-1]
 
 
-def test_step_and_fused_step_reproduce_run(started) -> None:
-    state, _, key = started
-    by_run, _ = run(state, key, analytic_task, 10)
+@pytest.mark.parametrize("name", EMITTERS)
+def test_step_fused_step_and_run_until_reproduce_run(started, name: str) -> None:
+    repertoire = started[0].repertoire
+    state = start(jax.random.key(1), repertoire, EMITTERS[name])
+    by_run, _ = run(state, analytic_task, 10)
     by_fused, by_step, by_numpy = state, state, state
-    for k in jax.random.split(key, 10):
-        by_fused, _ = fused_step(by_fused, k, analytic_task)
-        by_step, _ = step(by_step, k, analytic_task)
-        by_numpy, _ = step(by_numpy, k, numpy_task)
+    for _ in range(10):
+        by_fused, _ = fused_step(by_fused, analytic_task)
+        by_step, _ = step(by_step, analytic_task)
+        by_numpy, _ = step(by_numpy, numpy_task)
+    by_until, added, generations = jax.jit(lambda s: run_until(s, analytic_task, 10**6, 10))(state)
     # Same keys, same offspring; fitnesses may differ in the last bit between compilations.
     expected = by_run.repertoire
-    assert int(num_filled(expected)) > int(num_filled(state.repertoire))
-    for other in (by_fused.repertoire, by_step.repertoire, by_numpy.repertoire):
+    assert int(num_filled(expected)) > int(num_filled(repertoire))
+    for other in (by_fused.repertoire, by_step.repertoire, by_numpy.repertoire, by_until.repertoire):
         np.testing.assert_array_equal(np.asarray(other.fitnesses) > -np.inf, np.asarray(expected.fitnesses) > -np.inf)
         np.testing.assert_allclose(np.asarray(other.fitnesses), np.asarray(expected.fitnesses), rtol=1e-6)
         np.testing.assert_allclose(np.asarray(other.genotypes), np.asarray(expected.genotypes), atol=1e-6)
     assert int(by_fused.generation) == int(by_step.generation) == int(by_run.generation) == 10
+    assert int(generations) == 10 and int(by_until.generation) == 10 and int(added) > 0
+
+
+@pytest.mark.parametrize("name", EMITTERS)
+def test_run_until_stops_after_the_generation_that_reaches_num_added(started, name: str) -> None:
+    state = start(jax.random.key(2), started[0].repertoire, EMITTERS[name])
+    until = jax.jit(run_until, static_argnums=1)
+    _, log = run(state, analytic_task, 30)
+    additions = np.cumsum(np.asarray(log.num_new) + np.asarray(log.num_improved))
+    target = int(additions[4]) + 1  # first reached after generation 6 or later
+    stop = int(np.argmax(additions >= target))
+    final, added, generations = until(state, analytic_task, target, 30)
+    assert int(generations) == stop + 1 and int(added) == int(additions[stop]) >= target
+    assert int(num_filled(final.repertoire)) == int(log.stats.num_filled[stop])
+    # a cap below that stops at the cap; a second call counts its own generations
+    capped, _, capped_generations = until(state, analytic_task, target, 3)
+    assert int(capped_generations) == 3
+    _, _, more = until(capped, analytic_task, 10**6, 2)
+    assert int(more) == 2
+
+
+def test_cma_me_fills_cells_around_its_elites(started) -> None:
+    state, _ = started
+    final, log = run(start(jax.random.key(3), state.repertoire, EMITTERS["cma_me"]), analytic_task, 100)
+    filled = np.asarray(log.stats.num_filled)
+    assert np.all(np.diff(filled) >= 0) and filled[-1] > 2 * int(num_filled(state.repertoire))
+    # the restarts picked new elites: nothing non-finite is ever kept
+    assert bool(jnp.all(jnp.isfinite(final.emitter_state.emitters.mean)))
 
 
 def test_fused_step_compiles_once(started) -> None:
-    state, _, key = started
-    keys = list(jax.random.split(key, 6))
-    state, _ = fused_step(state, keys[0], analytic_task)
+    state, _ = started
+    state, _ = fused_step(state, analytic_task)
     with count_compiles() as compiles:
-        for k in keys[1:]:
-            state, status = fused_step(state, k, analytic_task)
+        for _ in range(5):
+            state, status = fused_step(state, analytic_task)
         status.block_until_ready()
     assert compiles() == 0
 
@@ -129,7 +164,7 @@ def test_tell_statuses_follow_the_insertion_rule() -> None:
 
 
 def test_ask_tell_loop_never_recompiles_and_fills_the_archive() -> None:
-    variation = VariationConfig(iso_sigma=0.01, line_sigma=0.2)
+    variation = VariationParams(iso_sigma=0.01, line_sigma=0.2)
     init_key, key = jax.random.split(jax.random.key(3))
     seeds = jax.random.uniform(init_key, (20, GENES))
     rep, _ = add(grid_repertoire((50, 50), GENES), seeds, *analytic_task(seeds)[:2])

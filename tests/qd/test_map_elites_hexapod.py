@@ -5,10 +5,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rfqd_jax.config import ArenaConfig, ControllerConfig, RepertoireConfig, WorldConfig
+from rfqd_jax.config import ArenaConfig, ControllerConfig, WorldConfig
 from rfqd_jax.qd import map_elites
+from rfqd_jax.qd.iso_line_dd_emitter import IsoLineDDEmitter
 from rfqd_jax.qd.metrics import archive_stats
-from rfqd_jax.qd.repertoire import num_filled, repertoire_from_config
+from rfqd_jax.qd.repertoire import RepertoireSpec, num_filled, repertoire_from_spec
 from rfqd_jax.world.mjx_world import MjxBatchWorld
 from rfqd_jax.world.scene import build_scene
 
@@ -31,14 +32,14 @@ def test_map_elites_fills_a_real_archive_from_resets():
         result = world.evaluate_from_reset(params)
         return result.descriptor, result.fitness, result.valid, {}
 
-    repertoire = repertoire_from_config(RepertoireConfig(), 36)
+    repertoire = repertoire_from_spec(RepertoireSpec(), 36)
     key = jax.random.key(0)
     init = jax.random.uniform(jax.random.fold_in(key, 0), (BATCH, 36))
-    state, status = map_elites.init(repertoire, init, score, BATCH)
+    state, status = map_elites.init(jax.random.fold_in(key, 1), repertoire, init, score, IsoLineDDEmitter(BATCH))
     filled_after_init = int(num_filled(state.repertoire))
     reach_after_init = _reach(state.repertoire)
-    for gen in range(GENERATIONS):
-        state, status = map_elites.step(state, jax.random.fold_in(key, gen + 1), score)
+    for _ in range(GENERATIONS):
+        state, status = map_elites.step(state, score)
     stats = archive_stats(state.repertoire)
     print(f"filled {int(stats.num_filled)} coverage {float(stats.coverage):.4f} qd {float(stats.qd_score):.1f}")
     # measured 2026-12-20 (AMD EPYC, AVX-512), seeds 0-4: 17-23 cells after the random batch, 59-71

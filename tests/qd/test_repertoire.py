@@ -9,9 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rfqd_jax.config import RepertoireConfig
 from rfqd_jax.qd import (
     AddStatus,
+    RepertoireSpec,
     add,
     cell_index,
     cvt_repertoire,
@@ -20,7 +20,7 @@ from rfqd_jax.qd import (
     nearest_centroid,
     novelty,
     num_filled,
-    repertoire_from_config,
+    repertoire_from_spec,
     sample_parents,
 )
 
@@ -277,11 +277,11 @@ def test_cvt_is_a_lloyd_fixed_point_approximately() -> None:
     np.testing.assert_allclose(means, np.asarray(rep.centroids), atol=2e-3)
 
 
-def test_repertoire_from_config_builds_both_kinds() -> None:
-    grid = repertoire_from_config(RepertoireConfig(), genotype_dim=36)
+def test_repertoire_from_spec_builds_both_kinds() -> None:
+    grid = repertoire_from_spec(RepertoireSpec(), genotype_dim=36)
     assert grid.kind == "grid" and grid.genotypes.shape == (2500, 36) and grid.lower == (-1.5, -1.5)
-    config = RepertoireConfig(kind="cvt", num_centroids=30, cvt_samples=600)
-    cvt = repertoire_from_config(config, 36, descriptor_bound=2.0)
+    spec = RepertoireSpec(kind="cvt", num_centroids=30, cvt_samples=600)
+    cvt = repertoire_from_spec(spec, 36, descriptor_bound=2.0)
     assert cvt.kind == "cvt" and cvt.centroids.shape == (30, 2) and cvt.upper == (2.0, 2.0)
     assert bool(jnp.all(jnp.abs(cvt.centroids) <= 2.0))
     assert int(num_filled(grid)) == 0

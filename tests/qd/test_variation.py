@@ -8,8 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rfqd_jax.config import VariationConfig
-from rfqd_jax.qd import add, emit, grid_repertoire, iso_line_dd
+from rfqd_jax.qd import VariationParams, add, emit, grid_repertoire, iso_line_dd
 
 
 def test_offspring_moments_match_the_formula() -> None:
@@ -53,12 +52,12 @@ def test_emit_draws_both_parents_from_the_archive() -> None:
     rep = grid_repertoire((2, 2), 3, 0.0, 2.0)
     a, b = np.array([0.4, 0.5, 0.6], np.float32), np.array([0.5, 0.5, 0.45], np.float32)
     rep, _ = add(rep, jnp.asarray(np.stack([a, b])), jnp.array([[0.5, 0.5], [1.5, 1.5]]), jnp.zeros(2))
-    copies = np.asarray(emit(jax.random.key(0), rep, 500, VariationConfig(iso_sigma=0.0, line_sigma=0.0)))
+    copies = np.asarray(emit(jax.random.key(0), rep, 500, VariationParams(iso_sigma=0.0, line_sigma=0.0)))
     is_a, is_b = np.all(copies == a, axis=1), np.all(copies == b, axis=1)
     assert np.all(is_a | is_b) and 200 < is_a.sum() < 300
     # With line noise only, each child lies on the line through a and b (or is a copy); a step
     # far enough to be clipped would need more than 10 sigma.
-    z = np.asarray(emit(jax.random.key(1), rep, 500, VariationConfig(iso_sigma=0.0, line_sigma=0.3)), np.float64)
+    z = np.asarray(emit(jax.random.key(1), rep, 500, VariationParams(iso_sigma=0.0, line_sigma=0.3)), np.float64)
     t = (z[:, 0] - a[0]) / (b[0] - a[0])
     on_line = np.all(np.abs(a + t[:, None] * (b - a) - z) < 1e-5, axis=1)
     assert np.all(on_line | np.all(np.abs(z - a) < 1e-6, axis=1) | np.all(np.abs(z - b) < 1e-6, axis=1))
@@ -67,8 +66,8 @@ def test_emit_draws_both_parents_from_the_archive() -> None:
 
 def test_emit_is_reproducible_and_empty_archive_gives_nan() -> None:
     rep = grid_repertoire((2, 2), 3, 0.0, 2.0)
-    assert bool(jnp.all(jnp.isnan(emit(jax.random.key(0), rep, 4, VariationConfig()))))
+    assert bool(jnp.all(jnp.isnan(emit(jax.random.key(0), rep, 4, VariationParams()))))
     rep, _ = add(rep, jnp.full((1, 3), 0.5), jnp.ones((1, 2)), jnp.zeros(1))
-    first = emit(jax.random.key(5), rep, 8, VariationConfig())
-    np.testing.assert_array_equal(np.asarray(first), np.asarray(emit(jax.random.key(5), rep, 8, VariationConfig())))
+    first = emit(jax.random.key(5), rep, 8, VariationParams())
+    np.testing.assert_array_equal(np.asarray(first), np.asarray(emit(jax.random.key(5), rep, 8, VariationParams())))
     assert first.shape == (8, 3)

@@ -1,4 +1,4 @@
-"""CMA-ME emitters (Fontaine et al. 2020): a pure-JAX CMA-ES that searches around archive elites.
+"""One CMA-ME search distribution (Fontaine et al. 2020): a pure-JAX CMA-ES around archive elites.
 
 The optimiser is the standard (mu/mu_w, lambda)-CMA-ES of Hansen's tutorial ("The CMA
 Evolution Strategy: A Tutorial", 2016, default strategy parameters) with a full covariance,
@@ -33,8 +33,9 @@ covariance condition number above ``1e7`` (about 1 / float32 epsilon: smaller ei
 rounding noise of the eigendecomposition), a spread ``sigma * max axis`` below ``1e-8``
 (below the spacing of float32 numbers in [0.5, 1]), or any non-finite entry.
 
-Every function works on ONE emitter; ``jax.vmap`` runs several (an emitter axis on the state
-and on the samples, the archive broadcast).
+Every function works on ONE search distribution; :class:`~rfqd_jax.qd.cma_me_emitter.CMAMEEmitter`
+runs several under ``jax.vmap`` (an emitter axis on the state and on the samples, the archive
+broadcast) as an :class:`~rfqd_jax.qd.emitter.Emitter`.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""CMA-ME emitter: CMA-ES convergence on pure objectives, sampling, CMA-ME ranking and restarts."""
+"""One CMA-ME search distribution (cma_es): CMA-ES convergence on pure objectives, sampling, ranking and restarts."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rfqd_jax.qd import cma_emitter as cma
+from rfqd_jax.qd import cma_es as cma
 from rfqd_jax.qd.repertoire import AddStatus, Repertoire, add, grid_repertoire
 
 N, POP = 36, 50
