@@ -6,8 +6,8 @@ pure functions over pytrees, each jittable and vmappable::
 
     state = emitter.init(key, repertoire)
     genotypes, state = emitter.emit(repertoire, state)                    # ask: (B, G)
-    scores = Scores(*scoring_fn(genotypes))
-    repertoire, status = add(repertoire, genotypes, *scores)              # (B,) AddStatus
+    d, f, v, x = scores = Scores(*scoring_fn(genotypes))
+    repertoire, status = add(repertoire, genotypes, d, f, x, v)           # (B,) AddStatus
     state = emitter.state_update(state, repertoire, genotypes, scores, status)   # tell
 
 The emitter state carries the emitter's own PRNG key: each emitter decides which random
@@ -31,7 +31,7 @@ EmitterState = Any
 
 
 class Scores(NamedTuple):
-    """What a scoring function says about a batch of B genotypes (the arguments of ``add``).
+    """What a scoring function says about a batch of B genotypes: what ``add`` needs besides them.
 
     Attributes:
         descriptors: (B, D).
