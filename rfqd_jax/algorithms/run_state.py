@@ -19,7 +19,8 @@ from rfqd_jax.config import Config
 from rfqd_jax.controller import NUM_PARAMS
 from rfqd_jax.model.replay_buffer import ReplayBuffer, init_buffer
 from rfqd_jax.model.model_state import ModelState, init_model_state
-from rfqd_jax.qd.repertoire import Repertoire, repertoire_from_config
+from rfqd_jax.algorithms.qd_params import empty_repertoire
+from rfqd_jax.qd.repertoire import Repertoire
 from rfqd_jax.seed_axis import stack_trees
 from rfqd_jax.state import STATE_DIM
 from rfqd_jax.types import Array, PRNGKey
@@ -65,7 +66,7 @@ def init_run_state(config: Config) -> RunState:
     """Empty archive, buffers and counters and a freshly initialised model for ``config`` (its ``seed``)."""
     key, init_key = jax.random.split(jax.random.key(config.seed))
     extras = {"disagreement": jnp.zeros(()), "local_end_pose": jnp.zeros((3,))}
-    real = repertoire_from_config(config.repertoire, NUM_PARAMS, config.task.descriptor_bound, config.seed, extras)
+    real = empty_repertoire(config, extras, NUM_PARAMS)
     return RunState(
         key=key,
         real=real,

@@ -40,12 +40,14 @@ from rfqd_jax.algorithms.imagined_qd import ImaginationSetup, imagined_repertoir
 from rfqd_jax.algorithms.resets import ResetRule, above, needs_reset, stays_down
 from rfqd_jax.algorithms.run_state import RunState
 from rfqd_jax.algorithms.variants import Algorithm, Choosing, algorithm
-from rfqd_jax.config import Config, VariationConfig
+from rfqd_jax.algorithms.qd_params import variation_params
+from rfqd_jax.config import Config
 from rfqd_jax.controller import NUM_PARAMS
 from rfqd_jax.model.replay_buffer import add_trajectory
 from rfqd_jax.model.model_state import ModelState
 from rfqd_jax.qd.map_elites import ask
 from rfqd_jax.qd.repertoire import AddStatus, Repertoire, add, is_filled
+from rfqd_jax.qd.variation import VariationParams
 from rfqd_jax.seed_axis import tree_where
 from rfqd_jax.selection.policy import SelectionParams
 from rfqd_jax.selection.recovery import recover
@@ -74,7 +76,7 @@ class StepSetup:
     escape_contact: bool
     recovery_fallback: bool
     novelty_k: int
-    variation: VariationConfig
+    variation: VariationParams
     fall_reset_after: int
     model_step: int
     capacity: int
@@ -92,7 +94,7 @@ class StepSetup:
             escape_contact=config.selection.escape_contact,
             recovery_fallback=config.selection.fallback == "recovery",
             novelty_k=config.repertoire.novelty_k,
-            variation=config.variation,
+            variation=variation_params(config.variation),
             fall_reset_after=config.loop.fall_reset_after,
             model_step=config.model.model_step,
             capacity=config.imagination.candidate_capacity,
