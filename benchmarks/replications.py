@@ -31,7 +31,9 @@ OVERRIDES = ["world.backend=mjx", *SMALL_RF_QD]
 
 def _totals(runner: object) -> tuple[int, int]:
     """Retrainings and refills (summed over seeds) so far of a ``Runner``."""
-    counters = runner.state.counters
+    import jax
+
+    counters = jax.device_get(runner.state.counters)
     return int(counters.retrains[0]), int(counters.refills.sum())
 
 

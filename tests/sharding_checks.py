@@ -137,8 +137,9 @@ def check_batched_rf_qd() -> None:
     extra = ("arena.beta=0.1", "loop.retrain_every=3")
     _, expected = _batched(1, 18, *extra)
     runner, rows = _batched(4, 12, *extra)
-    counters = lambda: (int(np.sum(runner.state.counters.refills)), int(runner.state.counters.retrains[0]))  # noqa: E731
-    before, (refills, retrains) = compile_count(), counters()
+    counters = lambda: (int(np.sum(jax.device_get(runner.state.counters.refills))), int(jax.device_get(runner.state.counters.retrains)[0]))  # noqa: E731
+    refills, retrains = counters()
+    before = compile_count()
     rows += [runner.step() for _ in range(6)]
     assert compile_count() == before, "recompiled after warm-up"
     assert counters()[1] > retrains and counters()[0] > refills

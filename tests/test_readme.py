@@ -41,7 +41,7 @@ def test_the_library_example_runs_and_reports_the_archive():
     assert {row["mode"] for row in rows[8:]} <= {"candidate", "recovery", "escape", "variation"}
     assert any(row["mode"] == "candidate" for row in rows[8:]), "no imagined candidate was executed"
 
-    fitnesses = np.asarray(runner.arrays.real.fitnesses)
+    fitnesses = np.asarray(namespace["archive"].fitnesses)
     filled = np.isfinite(fitnesses)
     last = rows[-1]
     assert int(stats.num_filled) == filled.sum() == last["num_filled"] > 0

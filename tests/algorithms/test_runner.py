@@ -44,7 +44,8 @@ def _runner(algorithm: str, *extra: str) -> One:
 
 
 def _counter(runner: One, name: str) -> int:
-    return int(getattr(runner.state.counters, name)[0])
+    """The run's counter ``name`` read on the host (no jitted indexing: nothing compiles)."""
+    return int(np.asarray(getattr(runner.state.counters, name))[0])
 
 
 def test_reset_rules_follow_the_paper():

@@ -156,14 +156,14 @@ def test_no_recompilation_after_warm_up():
     runner = Runner(_config("rf_qd"), SEEDS)
     for _ in range(16):  # random steps, a first training, refills, selections, a retrain
         runner.step()
+    counters = lambda: jax.device_get(runner.state.counters)  # noqa: E731 (a host copy: no jitted indexing)
+    refills, retrains = counters().refills.sum(), counters().retrains[0]
     before = compile_count()
-    refills = int(np.sum(runner.state.counters.refills))
-    retrains = int(runner.state.counters.retrains[0])
     for _ in range(EVALUATIONS - 16):
         runner.step()
-    assert int(runner.state.counters.retrains[0]) > retrains  # the window holds retraining ...
-    assert int(np.sum(runner.state.counters.refills)) > refills  # ... and a refill
     assert compile_count() == before
+    assert counters().retrains[0] > retrains  # the window holds retraining ...
+    assert counters().refills.sum() > refills  # ... and a refill
 
 
 def test_seeds_must_be_distinct():
