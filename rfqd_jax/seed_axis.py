@@ -13,7 +13,9 @@
 
 On a device mesh (the seeds split over the mesh's axis), ``"map"`` runs under
 ``jax.shard_map``: each device loops over its own seeds, so the devices work in parallel and
-every seed still runs the unbatched computation; ``"vmap"`` is partitioned by ``jax.jit``.
+every seed runs the unbatched computation, though XLA compiles that partitioned loop apart
+from the single-device one: measured on 4 CPU devices (jax 0.10.2), the trained weights lie
+up to 4.8e-7 from those on one device. ``"vmap"`` is partitioned by ``jax.jit``.
 """
 
 from __future__ import annotations
@@ -70,4 +72,7 @@ def map_seeds(fn: Callable[..., Any], args: tuple[Any, ...], mapping: str = "map
 
     if mesh is None:
         return loop(*args)
-    return jax.shard_map(loop, mesh=mesh, in_specs=PartitionSpec(AXIS), out_specs=PartitionSpec(AXIS))(*args)
+    # no collective inside: each device's loop is independent, so the varying-axes check is off
+    # (the loops in one seed's body start from constants, which it would ask to cast by hand)
+    spec = PartitionSpec(AXIS)
+    return jax.shard_map(loop, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)(*args)

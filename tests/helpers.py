@@ -41,7 +41,7 @@ def assert_row_matches(row: dict, expected: dict, tolerances: dict[str, dict[str
     """Every field of the logged ``row`` equals ``expected``'s, except those in ``tolerances``
     (field -> :func:`math.isclose` keyword arguments: the model's outputs); ``where`` names the row."""
     for key, value in expected.items():
-        if key in tolerances:
+        if key in tolerances and value is not None and row[key] is not None:  # an empty field must stay empty
             assert math.isclose(row[key], value, **tolerances[key]), (*where, key, row[key], value)
         else:
             assert row[key] == value, (*where, key, row[key], value)

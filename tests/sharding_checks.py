@@ -24,7 +24,7 @@ from rfqd_jax.sharding import AXIS, leading_sharding, make_mesh, mesh_from_confi
 from tests.helpers import SMALL_CIRCLE, TINY, assert_row_matches, compilations, compile_count
 
 SEEDS = [0, 1, 2, 3]
-MODEL_FIELDS = {"disagreement": {"rel_tol": 3e-2}, "candidates": {"abs_tol": 1}}
+MODEL_FIELDS = {"disagreement": {"rel_tol": 3e-2}, "candidates": {"abs_tol": 1}, "passing_candidates": {"abs_tol": 1}}
 """Row fields that come from the model, with their tolerance for :func:`math.isclose` (see :func:`check_batched_rf_qd`)."""
 
 def _config(*extra: str) -> Config:
@@ -124,15 +124,16 @@ def check_batched_vanilla() -> None:
 def check_batched_rf_qd() -> None:
     """RF-QD, C worlds: on 4 devices every decision and world outcome as on one; no recompilation.
 
-    The models' weights are not bit-equal: XLA rounds the Adam steps of 4 seeds vmapped on
-    one device differently from 4 partitions of one seed each (as it rounds a vmapped step
-    differently from an unbatched one, ``tests/algorithms/test_replications.py``), and
-    Adam's normalised steps carry the bits up: measured here, the largest weight difference
-    is 6e-4 of the largest weight after the first training, 2e-2 after the third. So the
-    predicted disagreement is compared with a relative tolerance, and the candidates a refill
-    leaves in the buffer give or take one (an imagined gait at the edge of a cell or of the
-    constraint goes in or not by that rounding: under jax 0.11.2 seed 3's first refill kept 11
-    on 4 devices and 10 on one, every decision still the same); everything else exactly.
+    The models' weights are not bit-equal: each device runs its seed's unbatched epochs under
+    ``jax.shard_map`` (``model.seed_mapping: map``), which XLA rounds differently in the last
+    bits from the same loop over 4 seeds on one device, and Adam's normalised steps carry the
+    bits up: measured here (jax 0.10.2, CPU), the largest weight difference is 1.6e-4 after
+    the first training. The vmapped imagination of 4 seeds on one device and of one per device
+    round apart too. So the predicted disagreement is compared with a relative tolerance, and
+    the candidates a refill leaves in the buffer, and those of them that pass the constraint,
+    give or take one (an imagined gait at the edge of a cell or of the constraint goes in or
+    not by that rounding: seed 2 at evaluation 14 had 1 passing candidate on 4 devices and 2
+    on one, every decision still the same); everything else exactly.
     """
     extra = ("arena.beta=0.1", "loop.retrain_every=3")
     _, expected = _batched(1, 18, *extra)
