@@ -31,12 +31,13 @@ Worlds: :mod:`rfqd_jax.world.seed_worlds` (MuJoCo C or MJX, one robot per seed);
 
 Equivalence (MuJoCo C backend, ``tests/algorithms/test_replications.py``): seed ``s`` of a
 batched run is ``Runner(replace(config, seed=s))``. Vanilla-QD rows are equal bit for bit.
-For the model-based algorithms every decision, every executed genotype and every world
-outcome matched over the tested run, but the model's weights are not bit-equal: XLA rounds
-the vmapped Adam update differently from the unbatched one in the last bit, and Adam's
-normalised steps carry those bits up (predicted disagreement within 1e-3 relative after four
-retrainings). A long run can therefore take another, equally valid, path than the
-sequential run of the same seed once a decision lies within that rounding.
+With the default ``model.seed_mapping: map`` a seed's trained weights are those of its run
+alone bit for bit, and on the CPU every seed of a batch of four took its run alone's
+decisions with the same predicted disagreement over 200 evaluations (DA-QD, naive DA-QD,
+RF-QD; ``python -m tests.fixtures.record_decisions --agreement 200``). With ``vmap`` XLA
+rounds the batched Adam update differently from the unbatched one in the last bit, Adam's
+normalised steps carry those bits up, and a long run can take another, equally valid, path
+than the sequential run of the same seed once a decision lies within that rounding.
 """
 
 from __future__ import annotations
