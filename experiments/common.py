@@ -287,8 +287,9 @@ def seed_of(run_dir: Path) -> int:
 
 
 def seed_runs(variant_dir: Path) -> list[Path]:
-    """The ``seed<s>/`` run directories of one variant, in order of seed."""
-    return sorted(variant_dir.glob("seed*"), key=seed_of)
+    """The ``seed<s>/`` run directories of one variant, in order of seed (not its ``seeds.yaml``
+    when the seeds ran in one process)."""
+    return sorted((p for p in variant_dir.glob("seed*") if p.is_dir() and p.name[4:].isdigit()), key=seed_of)
 
 
 def metrics_to_budget(run_dir: Path, budget: int) -> list[dict[str, Any]]:

@@ -29,7 +29,7 @@ def test_overrides_parse_yaml_values_and_nest():
     [
         ("selection.constraint=hard", "selection.constraint: 'hard' is not allowed; allowed values: none, minimal"),
         ("world.backend=gpu", "world.backend: 'gpu' is not allowed; allowed values: mujoco, mjx"),
-        ("model.seed_mapping=pmap", "model.seed_mapping: 'pmap' is not allowed; allowed values: map, vmap"),
+        ("model.seed_mapping=pmap", "model.seed_mapping: 'pmap' is not allowed (did you mean map?); allowed values: map, vmap"),
         ("loop.budget=1.5", "loop.budget: expected an integer"),
         ("loop.budget=true", "loop.budget: expected an integer"),
         ("arena.radius=-1", "arena.radius: -1.0 is out of range; allowed: [0.1, 100.0]"),

@@ -385,7 +385,7 @@ def test_a_sigterm_to_the_script_stops_its_runs_too(tmp_path):
     """Killing an experiment script (not its process group) ends the runs its pool spawned, and none of
     the runs still waiting for a worker starts (4 runs, 2 workers: the pool has one queued already)."""
     cmd = [sys.executable, "table1.py", "--budget", "100000", "--seeds", "4", "--jobs", "2", "--run-only", "rf_qd",
-           "--runs", str(tmp_path / "runs"), *TINY]
+           "--one-process-per-seed", "--runs", str(tmp_path / "runs"), *TINY]
     err = tmp_path / "stderr.txt"  # a file, not a pipe: workers left running would hold a pipe open
     with err.open("w") as stderr:
         script = subprocess.Popen(cmd, cwd=EXPERIMENTS, stdout=subprocess.DEVNULL, stderr=stderr)
@@ -424,7 +424,8 @@ def test_fallback_script_reuses_table1s_rf_qd_runs_and_runs_the_recovery_fallbac
     proc = _sweep("fallback.py", per_seed_sweep, "--budget", "10", "--seeds", "2", "--jobs", "2", *TINY, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert [p.stat().st_mtime_ns for p in logs] == stamps  # Table 1's RF-QD is the "safest" variant, not run again
-    assert "finished rf_qd_fallback_recovery seed 1" in proc.stdout and "finished rf_qd seed" not in proc.stdout
+    # each variant's seeds in one process (the default), Table 1's rf_qd not at all
+    assert "finished rf_qd_fallback_recovery seeds 0, 1" in proc.stdout and "finished rf_qd seed" not in proc.stdout
     rows = list(csv.DictReader((per_seed_sweep / "results" / "fallback_t.csv").open()))
     assert [(r["fallback"], r["seed"]) for r in rows] == [
         (fb, s) for fb in ("safest", "recovery", "refill_then_safest") for s in ("0", "1")

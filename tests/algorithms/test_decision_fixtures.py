@@ -18,29 +18,24 @@ What must be equal, and why:
   and the C world, given the same genotypes from the same state, ends on the same pose bit for
   bit: an end-pose tolerance would only hide a change of the world. Only the model's own
   output, the logged ``disagreement``, may differ, by :data:`MODEL_FIELDS` (the tolerance of
-  ``tests/algorithms/test_seeds.py``: batched Adam steps round differently in the last
-  bit and Adam's normalised steps carry it up). Measured on the recording machine: a second
+  ``tests/algorithms/test_seeds.py``: a model's arithmetic may round differently in the last
+  bit on another machine or mapping, and Adam's normalised steps carry it up). Measured on the recording machine: a second
   recording in another process reproduces every column, ``disagreement`` included, with a
   largest deviation of exactly 0.
-* A seed inside the batch of S = 4 takes the decisions it takes alone. The batch runs
-  :data:`~tests.fixtures.record_decisions.BATCH_EVALUATIONS` = 58 evaluations, up to its third
-  training: later on, today's batched runner keeps a model-based seed's decisions only until
-  one lies within the training's rounding (its module docstring says so). Measured when
-  recording: seed 1's weights after its first training (4 epochs) are 6.9e-5 from its
-  unbatched training's at S = 4, 4.8e-7 at S = 1 and S = 2, and equal bit for bit at S = 4
-  whatever the other three seeds' data: the batch size alone changes the rounding, and Adam
-  carries it up (DA-QD: 3.4e-3 after the second training, 6.6e-3 after the third). After the
-  third or fourth training the candidate buffers part (DA-QD's holds the same candidates in
-  another order, sorted by predicted fitness; naive DA-QD's and RF-QD's other ones) and seed 1
-  inside the batch first executes another genotype than alone at evaluation 66 (DA-QD), 81
-  (naive DA-QD) and 89 (RF-QD); DA-QD's seeds 3 and 2 at 61 and 64. Over the 58 evaluations
-  every seed of every algorithm inside the batch agrees with its run alone, the disagreement
-  within 1.5e-3 relative.
+* A seed inside the batch of S = 4 takes the decisions it takes alone. The stored batch holds
+  :data:`~tests.fixtures.record_decisions.BATCH_EVALUATIONS` = 58 evaluations per seed (it was
+  recorded with a trainer whose vmapped epochs rounded with the batch size, so later decisions
+  of the recorded batch parted from the runs alone at evaluations 61-89). The runner's trainer
+  now maps the seeds' unbatched epochs (``model.seed_mapping: map``): a seed's weights are bit for
+  bit those it gets alone whatever S, and seed 1 inside the batch of four takes all 200 decisions
+  of its run alone (RF-QD, the last test; ``python -m tests.fixtures.record_decisions
+  --agreement 200`` measured it for DA-QD and naive DA-QD too, ``disagreement`` equal exactly).
 
 Time (2-core AMD EPYC, shared, 2026-12-22, ``pytest -n 0``, warm compilation cache): 91 s in
 all, the four batch tests (``slow``) 42 s of it, the four runs alone 28 s, the three rooms 16 s.
 """
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -55,10 +50,13 @@ from tests.fixtures.record_decisions import (
     ROOM_ALGORITHMS,
     ROOM_EVALUATIONS,
     SEED,
+    config,
     load,
     record_alone,
     record_batch,
     record_room,
+    run_batch,
+    to_arrays,
     to_rows,
 )
 from tests.helpers import assert_row_matches
@@ -157,3 +155,14 @@ def test_a_seed_inside_a_batch_of_four_takes_the_decisions_it_takes_alone(algori
     _assert_same_run(_seed(batch, SEED), stored["alone"], tolerances, (algorithm, "inside", SEED), BATCH_EVALUATIONS)
     for seed in BATCH_SEEDS:
         _assert_same_run(_seed(batch, seed), _seed(stored["batch"], seed), tolerances, (algorithm, "batch", seed))
+
+
+@pytest.mark.slow
+def test_rf_qd_seed_inside_a_batch_of_four_decides_as_alone_over_the_whole_run():
+    """Seed 1 among seeds 0-3 takes every one of its run alone's 200 decisions (RF-QD: selection,
+    recovery, fallbacks, eight retrainings): the trainer runs each seed's epochs as the unbatched
+    computation (``model.seed_mapping: map``), so the batch changes no model's rounding."""
+    cfg = config("rf_qd")
+    inside = run_batch(cfg, BATCH_SEEDS, EVALUATIONS)[BATCH_SEEDS.index(SEED)]
+    got = to_arrays(replace(cfg, seed=SEED), inside, keep_genotypes=True)
+    _assert_same_run(got, _stored("rf_qd")["alone"], MODEL_FIELDS, ("rf_qd", "inside, whole run", SEED))
