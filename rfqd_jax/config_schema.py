@@ -112,9 +112,10 @@ class VariationConfig:
 class ModelConfig:
     """Probabilistic ensemble dynamics model and its training (docs/design.md, "The dynamics model").
 
-    ``seed_mapping`` is how the trainer runs the seeds of a runner (:mod:`rfqd_jax.seed_axis`):
-    ``map`` (the default) one after the other, each bit for bit as alone; ``vmap`` all in one
-    batched computation, for accelerator throughput, each within the last bits of its run alone.
+    ``seed_mapping`` is how a runner's seeds run the model's work, training and QD in imagination
+    (:mod:`rfqd_jax.seed_axis`): ``map`` (the default) one after the other, each bit for bit as
+    alone, imagination only for the seeds whose buffer needs it; ``vmap`` all in one batched
+    computation, for accelerator throughput, each within the last bits of its run alone.
     """
 
     ensemble_size: int = _rng(2, 64, 4)

@@ -118,7 +118,7 @@ class Runner:
         state = self.state
         if self.mesh is not None and not self._split_seeds:  # a single run's imagination batch split over devices
             keys, state, needed = replicate((keys, state, needed), self.mesh)
-        state, took = seed_refill(keys, state, needed, self.setup, fallback)
+        state, took = seed_refill(keys, state, needed, self.setup, fallback, self.mesh if self._split_seeds else None)
         self.state = self.place(state)
         return took
 

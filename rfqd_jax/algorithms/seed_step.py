@@ -11,12 +11,14 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
+from jax.sharding import Mesh
 
 from rfqd_jax import arenas
 from rfqd_jax.algorithms.run_state import RunState
 from rfqd_jax.algorithms.step import Choice, StepSetup, choose, plan, record, refill, rescore
 from rfqd_jax.qd.metrics import archive_stats
 from rfqd_jax.qd.repertoire import Repertoire
+from rfqd_jax.seed_axis import map_seeds
 from rfqd_jax.types import Array, PRNGKey
 from rfqd_jax.world.base import BehaviourResult
 
@@ -31,10 +33,25 @@ seed_plan = jax.jit(jax.vmap(plan, in_axes=(0, 0, 0, None, None)), static_argnam
 """:func:`plan` for S runs: states, poses (S, 3) and arenas with a seed axis, ``initialising`` () shared."""
 
 
-@partial(jax.jit, static_argnames=("setup", "fallback"))
-def seed_refill(keys: PRNGKey, state: RunState, needed: Array, setup: StepSetup, fallback: bool) -> tuple[RunState, Array]:
-    """:func:`refill` for S runs with (S,) keys and ``needed``; the runs not in need keep their state."""
-    return jax.vmap(lambda k, s, n: refill(k, s, n, setup, fallback))(keys, state, needed)
+@partial(jax.jit, static_argnames=("setup", "fallback", "mesh"))
+def seed_refill(
+    keys: PRNGKey, state: RunState, needed: Array, setup: StepSetup, fallback: bool, mesh: Mesh | None = None
+) -> tuple[RunState, Array]:
+    """:func:`refill` for S runs with (S,) keys and ``needed``; the runs not in need keep their state.
+
+    The seeds are mapped as ``setup.seed_mapping`` (``model.seed_mapping``) says: ``map`` runs
+    imagination only for the runs that need it, one after the other, each as the unbatched
+    computation (bit for bit its imagination alone); ``vmap`` imagines for all S at once and
+    keeps the needed runs' results (the others' work is discarded). ``mesh``: the devices the
+    seed axis is split over, if it is.
+    """
+
+    def one(key: PRNGKey, run: RunState, need: Array) -> tuple[RunState, Array]:
+        if setup.seed_mapping == "vmap":
+            return refill(key, run, need, setup, fallback)
+        return jax.lax.cond(need, lambda r: refill(key, r, need, setup, fallback), lambda r: (r, jnp.zeros((), bool)), run)
+
+    return map_seeds(one, (keys, state, needed), setup.seed_mapping, mesh)
 
 
 seed_choose = jax.jit(jax.vmap(choose, in_axes=(0, 0, 0, 0, None, 0, None, None)), static_argnames="setup")

@@ -80,6 +80,7 @@ class StepSetup:
     fall_reset_after: int
     model_step: int
     capacity: int
+    seed_mapping: str
     imagination: ImaginationSetup
 
     @classmethod
@@ -98,6 +99,7 @@ class StepSetup:
             fall_reset_after=config.loop.fall_reset_after,
             model_step=config.model.model_step,
             capacity=config.imagination.candidate_capacity,
+            seed_mapping=config.model.seed_mapping,
             imagination=imagination,
         )
 
