@@ -1,4 +1,4 @@
-"""benchmarks/gpu/pack_runs.sh: what a GPU script leaves in $OUT of its runs, also when it is cut short."""
+"""benchmarks/gpu/pack_runs.sh: what a GPU script leaves of its runs in its output directory, also when it is cut short."""
 
 import subprocess
 import sys
