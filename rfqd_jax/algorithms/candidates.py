@@ -14,7 +14,8 @@ import jax.numpy as jnp
 
 from rfqd_jax.arenas import Arena
 from rfqd_jax.model.imagination import Prediction
-from rfqd_jax.qd.repertoire import Repertoire, is_filled, novelty
+from rfqd_jax.qd.elites import novelty
+from rfqd_jax.qd.repertoire import Repertoire, is_filled
 from rfqd_jax.selection.policy import CandidateView, Selection, SelectionParams, select
 from rfqd_jax.types import Array
 

@@ -36,16 +36,13 @@ from rfqd_jax.qd.repertoire import (
     add,
     cell_index,
     cvt_repertoire,
-    grid_centroids,
     grid_repertoire,
     is_filled,
-    kmeans_centroids,
-    nearest_centroid,
-    novelty,
     num_filled,
     repertoire_from_spec,
-    sample_parents,
 )
+from rfqd_jax.qd.centroids import grid_centroids, kmeans_centroids, nearest_centroid
+from rfqd_jax.qd.elites import novelty, sample_parents
 from rfqd_jax.qd.variation import VariationParams, emit, iso_line_dd
 
 __all__ = [

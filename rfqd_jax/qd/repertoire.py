@@ -16,7 +16,6 @@ descriptor is the one given, unclipped.
 from __future__ import annotations
 
 import enum
-import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -27,7 +26,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from rfqd_jax.types import Array, PRNGKey
+from rfqd_jax.qd.centroids import grid_centroids, kmeans_centroids, nearest_centroid
+from rfqd_jax.types import Array
 
 Extras = dict[str, Array]
 
@@ -102,20 +102,6 @@ def _empty(
     )
 
 
-def grid_centroids(resolution: Sequence[int], lower: Sequence[float], upper: Sequence[float]) -> Array:
-    """Cell centres of a grid, row-major (last axis fastest).
-
-    Returns:
-        (prod(resolution), D) centres.
-    """
-    axes = [
-        lo + (np.arange(n, dtype=np.float64) + 0.5) * (hi - lo) / n
-        for n, lo, hi in zip(resolution, lower, upper)
-    ]
-    mesh = np.meshgrid(*axes, indexing="ij")
-    return jnp.asarray(np.stack([m.reshape(-1) for m in mesh], axis=-1), dtype=jnp.float32)
-
-
 def grid_repertoire(
     resolution: Sequence[int],
     genotype_dim: int,
@@ -143,54 +129,6 @@ def grid_repertoire(
     return _empty(
         grid_centroids(resolution, lo, hi), genotype_dim, extras, kind="grid", resolution=resolution, lower=lo, upper=hi
     )
-
-
-def nearest_centroid(points: Array, centroids: Array) -> Array:
-    """Index of the nearest centroid of each point (squared distance by one matmul).
-
-    Args:
-        points: (N, D).
-        centroids: (C, D).
-
-    Returns:
-        (N,) int32 indices; ties go to the lowest index.
-    """
-    # ||p||^2 is the same for every centroid of a row, so argmin(||c||^2 - 2 p.c) suffices.
-    # Full float32 precision: GPUs default to TF32 matmuls, whose 10-bit mantissa picks wrong
-    # neighbours (seen on an H100: k-means then left duplicate centroids).
-    cross = jnp.matmul(points, centroids.T, precision=jax.lax.Precision.HIGHEST)
-    scores = jnp.sum(centroids * centroids, axis=-1)[None, :] - 2.0 * cross
-    return jnp.argmin(scores, axis=-1).astype(jnp.int32)
-
-
-def _chunked_nearest(points: Array, centroids: Array, chunk: int) -> Array:
-    num = points.shape[0]
-    pad = (-num) % chunk
-    padded = jnp.concatenate([points, jnp.zeros((pad, points.shape[1]), points.dtype)])
-    labels = jax.lax.map(lambda block: nearest_centroid(block, centroids), padded.reshape(-1, chunk, points.shape[1]))
-    return labels.reshape(-1)[:num]
-
-
-def kmeans_centroids(samples: Array, num_centroids: int, iterations: int) -> Array:
-    """Lloyd's k-means, initialised with the first ``num_centroids`` samples.
-
-    Args:
-        samples: (N, D) with N >= num_centroids.
-        num_centroids: C.
-        iterations: Lloyd iterations; a centroid that loses all its samples stays put.
-
-    Returns:
-        (C, D) centroids.
-    """
-    chunk = max(1, min(samples.shape[0], 2**22 // num_centroids))
-
-    def lloyd(_: int, centroids: Array) -> Array:
-        labels = _chunked_nearest(samples, centroids, chunk)
-        sums = jax.ops.segment_sum(samples, labels, num_segments=num_centroids)
-        counts = jax.ops.segment_sum(jnp.ones(samples.shape[0], samples.dtype), labels, num_segments=num_centroids)
-        return jnp.where(counts[:, None] > 0, sums / jnp.maximum(counts, 1.0)[:, None], centroids)
-
-    return jax.lax.fori_loop(0, iterations, lloyd, samples[:num_centroids])
 
 
 def cvt_repertoire(
@@ -370,88 +308,3 @@ def add(
         wins, jnp.where(incumbent == -jnp.inf, AddStatus.NEW, AddStatus.IMPROVED), AddStatus.NOT_ADDED
     ).astype(jnp.int8)
     return new, status
-
-
-def sample_cells(repertoire: Repertoire, key: PRNGKey, shape: tuple[int, ...]) -> Array:
-    """Indices of filled cells drawn uniformly, with replacement.
-
-    Args:
-        repertoire: the archive.
-        key: PRNG key.
-        shape: output shape.
-
-    Returns:
-        int32 cell indices of ``shape``, meaningless if the repertoire is empty.
-    """
-    # The r-th filled cell is the first whose running count of filled cells exceeds r
-    # (a binary search; far cheaper on CPU than compacting the filled cells with nonzero).
-    running = jnp.cumsum(is_filled(repertoire), dtype=jnp.int32)
-    draws = jax.random.randint(key, shape, 0, jnp.maximum(running[-1], 1))
-    cells = jnp.searchsorted(running, draws, side="right").astype(jnp.int32)
-    return jnp.minimum(cells, repertoire.num_cells - 1)
-
-
-def parents_or_nan(repertoire: Repertoire, cells: Array) -> Array:
-    """Genotypes of ``cells`` (..., ) -> (..., G); NaN everywhere if the repertoire is empty."""
-    return jnp.where(jnp.any(is_filled(repertoire)), repertoire.genotypes[cells], jnp.nan)
-
-
-@functools.partial(jax.jit, static_argnames="num")
-def sample_parents(repertoire: Repertoire, key: PRNGKey, num: int) -> Array:
-    """Genotypes drawn uniformly, with replacement, from the filled cells.
-
-    Args:
-        repertoire: the archive.
-        key: PRNG key.
-        num: n, the number of draws.
-
-    Returns:
-        (n, G) genotypes. If the repertoire is empty every row is NaN (which :func:`add`
-        never accepts), so the caller must seed the archive first.
-    """
-    return parents_or_nan(repertoire, sample_cells(repertoire, key, (num,)))
-
-
-def _squared_distances(queries: Array, descriptors: Array, filled: Array) -> Array:
-    """(Q, N) squared distances of queries (Q, D) to descriptors (..., N, D); ``+inf`` where not ``filled`` (..., N)."""
-    diff = queries[:, None, :] - descriptors
-    return jnp.where(filled, jnp.sum(diff * diff, axis=-1), jnp.inf)
-
-
-@functools.partial(jax.jit, static_argnames="k")
-def novelty(repertoire: Repertoire, queries: Array, k: int) -> Array:
-    """Mean Euclidean distance of each query to its k nearest filled descriptors.
-
-    Exact, without a top-k over all N cells: the cells are cut into blocks of b ~ sqrt(N / k);
-    the k blocks with the smallest per-block minimum hold k nearest cells (every cell nearer
-    than the k-th smallest block minimum lies in one of them, and those k minima are k
-    cells at most that far), so the top-k runs over those k * b cells. With N = 2,500 and
-    k = 10: blocks of 16 cells, a top-k over 157 block minima, then over 160 cells per query.
-
-    Args:
-        repertoire: the archive.
-        queries: (Q, D) descriptors.
-        k: neighbours; if fewer than k cells are filled the mean is over all filled ones.
-
-    Returns:
-        (Q,) novelty; ``+inf`` for every query when the repertoire is empty.
-    """
-    num_cells = repertoire.num_cells
-    k = min(k, num_cells)
-    filled = is_filled(repertoire)
-    size = max(1, round(math.sqrt(num_cells / k)))
-    blocks = -(-num_cells // size)
-    if k * size < num_cells:
-        pad = blocks * size - num_cells
-        descriptors = jnp.pad(repertoire.descriptors, ((0, pad), (0, 0)))
-        padded = jnp.pad(filled, (0, pad))
-        block_min = jnp.min(_squared_distances(queries, descriptors, padded).reshape(-1, blocks, size), axis=-1)
-        nearest_blocks = jax.lax.top_k(-block_min, k)[1]
-        cells = (nearest_blocks[:, :, None] * size + jnp.arange(size)).reshape(queries.shape[0], k * size)
-        squared = _squared_distances(queries, descriptors[cells], padded[cells])
-    else:
-        squared = _squared_distances(queries, repertoire.descriptors, filled)
-    nearest = jnp.sqrt(-jax.lax.top_k(-squared, k)[0])
-    used = jnp.minimum(jnp.sum(filled, dtype=jnp.int32), k)
-    total = jnp.sum(jnp.where(jnp.isfinite(nearest), nearest, 0.0), axis=-1)
-    return jnp.where(used > 0, total / jnp.maximum(used, 1), jnp.inf)

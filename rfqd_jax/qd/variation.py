@@ -8,7 +8,8 @@ from dataclasses import dataclass
 import jax
 import jax.numpy as jnp
 
-from rfqd_jax.qd.repertoire import Repertoire, is_filled, sample_cells
+from rfqd_jax.qd.elites import sample_cells
+from rfqd_jax.qd.repertoire import Repertoire, is_filled
 from rfqd_jax.types import Array, PRNGKey
 
 
