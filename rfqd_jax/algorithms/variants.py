@@ -3,14 +3,12 @@
 Four algorithms run in the same reset-free loop (:mod:`rfqd_jax.algorithms.runner`); they
 differ only in the answers to four questions, held by one :class:`Algorithm` each:
 
-============== ========== =============== ========= =============================================
-name           model      chooses         recovers  reset (circle / room)
-============== ========== =============== ========= =============================================
-``rf_qd``      yes        selection       yes       ``reset_margin`` outside / never
-``da_qd``      yes        uniform         no        ``reset_margin`` outside / on collision
-``naive_da_qd`` yes       uniform         no        never / never
-``vanilla_qd`` no         variation       no        ``reset_margin`` outside / never
-============== ========== =============== ========= =============================================
+| name | model | chooses | recovers | reset (circle / room) |
+| --- | --- | --- | --- | --- |
+| ``rf_qd`` | yes | selection | yes | ``reset_margin`` outside / never |
+| ``da_qd`` | yes | uniform | no | ``reset_margin`` outside / on collision |
+| ``naive_da_qd`` | yes | uniform | no | never / never |
+| ``vanilla_qd`` | no | variation | no | ``reset_margin`` outside / never |
 
 * model: a dynamics ensemble is trained and QD in imagination fills the candidate buffer;
 * chooses: ``selection`` runs the behaviour selection policy (safety constraint and
