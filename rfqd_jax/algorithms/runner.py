@@ -81,14 +81,15 @@ class Runner:
         initialize_distributed(config.parallel)
         seeds = process_seeds(seeds)
         self.mesh = mesh_from_config(config.parallel)
-        self._split_seeds = self.mesh is not None and not (len(seeds) == 1 and self.mesh.devices.size > 1)
-        if self._split_seeds:
-            check_divisible(len(seeds), self.mesh, "seeds")
+        # the mesh the seed axis is split over; a single run's imagination batch is split instead
+        self._seed_mesh = self.mesh if self.mesh is not None and len(seeds) > 1 else None
+        if self._seed_mesh is not None:
+            check_divisible(len(seeds), self._seed_mesh, "seeds")
         seed_arenas = [arenas.build_arena(config.arena, s) for s in seeds]
         self.config = config
         self.seeds = seeds
-        self.world = world if world is not None else make_seed_worlds(config, seed_arenas, self.mesh if self._split_seeds else None)
-        split_batch = None if self.mesh is None or self._split_seeds else leading_sharding(self.mesh)
+        self.world = world if world is not None else make_seed_worlds(config, seed_arenas, self._seed_mesh)
+        split_batch = None if self.mesh is None or self._seed_mesh is not None else leading_sharding(self.mesh)
         self.setup = StepSetup.from_config(config, ImaginationSetup.from_config(config, split_batch))
         self.selection = SelectionParams.from_config(config.selection, config.arena.beta)
         self.arena, self.state = self.place((stack_trees(seed_arenas), init_run_states(config, seeds)))
@@ -106,7 +107,7 @@ class Runner:
         Committed: jit compiles again for an argument that is merely uncommitted (fresh or
         restored arrays), and an MJX world's outputs are committed.
         """
-        return shard_leading(tree, self.mesh) if self._split_seeds else jax.device_put(tree, first_device())
+        return shard_leading(tree, self._seed_mesh) if self._seed_mesh is not None else jax.device_put(tree, first_device())
 
     def restored(self, state: RunState) -> None:
         """Continue from ``state`` (a checkpoint's run state, placed here)."""
@@ -116,9 +117,9 @@ class Runner:
     def _refill(self, keys: PRNGKey, needed: np.ndarray | Array, fallback: bool) -> Array:
         """Refill the buffers of the ``needed`` (S,) runs by imagination; returns the (S,) runs that took theirs."""
         state = self.state
-        if self.mesh is not None and not self._split_seeds:  # a single run's imagination batch split over devices
+        if self.mesh is not None and self._seed_mesh is None:  # a single run's imagination batch split over devices
             keys, state, needed = replicate((keys, state, needed), self.mesh)
-        state, took = seed_refill(keys, state, needed, self.setup, fallback, self.mesh if self._split_seeds else None)
+        state, took = seed_refill(keys, state, needed, self.setup, fallback, self._seed_mesh)
         self.state = self.place(state)
         return took
 
@@ -146,8 +147,9 @@ class Runner:
 
     def _retrain(self, keys: PRNGKey) -> None:
         """Retrain every run's model (early stopping per run) and re-predict its candidates."""
-        mesh = self.mesh if self._split_seeds else None
-        model_state, self.last_train_reports = train(self.state.model_state, self.state.buffer, keys, self.config.model, mesh=mesh)
+        model_state, self.last_train_reports = train(
+            self.state.model_state, self.state.buffer, keys, self.config.model, mesh=self._seed_mesh
+        )
         self.state = seed_rescore(self.state, model_state, self.setup)
 
     def step(self) -> list[dict[str, Any]]:
