@@ -53,13 +53,16 @@ def random_archive(key: jax.Array, filled: float) -> qd.Repertoire:
 def _buffer(key: jax.Array, capacity: int) -> CandidateBuffer:
     """C random candidates: end poses within 1 m of the start, descriptors in the box."""
     ks = jax.random.split(key, 4)
+    local_end_pose = jax.random.uniform(ks[3], (capacity, 3), minval=-1.0, maxval=1.0)
     return CandidateBuffer(
         params=jax.random.uniform(ks[0], (capacity, 36)),
         descriptor=jax.random.uniform(ks[1], (capacity, 2), minval=-1.5, maxval=1.5),
         fitness=jnp.zeros((capacity,)),
         disagreement=jax.random.uniform(ks[2], (capacity,)),
-        local_end_pose=jax.random.uniform(ks[3], (capacity, 3), minval=-1.0, maxval=1.0),
+        local_end_pose=local_end_pose,
         mask=jnp.ones((capacity,), bool),
+        member_local_end_pose=local_end_pose[:, None],
+        member_position_var=jnp.zeros((capacity, 1)),
     )
 
 
@@ -94,6 +97,8 @@ def time_selection(capacity: int, steps: int, filled: float, constraint: str, k:
                 disagreement=buf.disagreement,
                 novelty=qd.novelty(real, buf.descriptor, k),
                 mask=buf.mask,
+                member_local_end_pose=buf.member_local_end_pose,
+                member_position_var=buf.member_position_var,
             )
             chosen = select(pose, view, arena, params)
             bool(chosen.fallback)

@@ -193,8 +193,14 @@ class SelectionConfig:
     fallback: Literal["safest", "recovery"] = "safest"
     # when no candidate passes, first refill the buffer by imagination from the current archive
     # and model and select again; ``fallback`` applies only if still none passes (or the step
-    # had refilled already)
+    # had refilled already). The paper is silent on this case; false is its literal reading
+    # (take ``fallback`` at once), which steps outside far more often at Table 1's scale
     refill_on_fallback: bool = False
+    # how the constraint, the safety term and the fallback judge a candidate's predicted end
+    # position (rfqd_jax.selection.risk): at the ensemble's mean (the paper), at its worst
+    # member, or by a lower confidence bound ``kappa`` standard deviations below the mean
+    risk: Literal["mean", "worst_member", "lcb"] = "mean"
+    kappa: float = _rng(0.0, 100.0, 1.0)
     # after a recovery behaviour that collided, the next unsafe step takes a random gait instead
     # of the recovery policy's choice: the archive's displacements were measured in the open and
     # do not hold for a robot in contact, and recovery moves are never archived, so a pinned robot

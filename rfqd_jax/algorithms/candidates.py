@@ -12,11 +12,12 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
-from rfqd_jax.arenas import Arena
+from rfqd_jax.arenas import Arena, signed_distance
 from rfqd_jax.model.imagination import Prediction
 from rfqd_jax.qd.elites import novelty
 from rfqd_jax.qd.repertoire import Repertoire, is_filled
 from rfqd_jax.selection.policy import CandidateView, Selection, SelectionParams, select
+from rfqd_jax.state import compose_pose
 from rfqd_jax.types import Array
 
 
@@ -31,6 +32,9 @@ class CandidateBuffer:
         disagreement: (K,) predicted model disagreement (paper eq. 1).
         local_end_pose: (K, 3) predicted end pose in the behaviour's start frame.
         mask: (K,) slot holds a candidate not yet executed.
+        member_local_end_pose: (K, E, 3) each ensemble member's predicted end pose in the start
+            frame (the risk measures' and the logs' worst member, :mod:`rfqd_jax.selection.risk`).
+        member_position_var: (K, E) each member's predicted variance of its end position (m^2).
     """
 
     params: Array
@@ -39,6 +43,8 @@ class CandidateBuffer:
     disagreement: Array
     local_end_pose: Array
     mask: Array
+    member_local_end_pose: Array
+    member_position_var: Array
 
     @property
     def capacity(self) -> int:
@@ -46,8 +52,8 @@ class CandidateBuffer:
         return self.mask.shape[0]
 
 
-def empty_candidates(capacity: int, genotype_dim: int = 36) -> CandidateBuffer:
-    """A buffer of ``capacity`` empty slots."""
+def empty_candidates(capacity: int, members: int, genotype_dim: int = 36) -> CandidateBuffer:
+    """A buffer of ``capacity`` empty slots for the predictions of ``members`` ensemble members."""
     return CandidateBuffer(
         params=jnp.zeros((capacity, genotype_dim), jnp.float32),
         descriptor=jnp.zeros((capacity, 2), jnp.float32),
@@ -55,6 +61,8 @@ def empty_candidates(capacity: int, genotype_dim: int = 36) -> CandidateBuffer:
         disagreement=jnp.zeros((capacity,), jnp.float32),
         local_end_pose=jnp.zeros((capacity, 3), jnp.float32),
         mask=jnp.zeros((capacity,), bool),
+        member_local_end_pose=jnp.zeros((capacity, members, 3), jnp.float32),
+        member_position_var=jnp.zeros((capacity, members), jnp.float32),
     )
 
 
@@ -72,7 +80,9 @@ def new_elites(imagined: Repertoire, real: Repertoire) -> Array:
 def candidates_from_imagination(imagined: Repertoire, real: Repertoire, capacity: int) -> CandidateBuffer:
     """Elites of ``imagined`` that the real repertoire does not hold (:func:`new_elites`), up to ``capacity``.
 
-    When there are more than ``capacity``, the ones of highest predicted fitness are kept.
+    When there are more than ``capacity``, the ones of highest predicted fitness are kept. The
+    imagined repertoire holds the members' mean only: the buffer's member predictions are that
+    mean (one member, no variance) until :func:`with_members` sets the ensemble's.
 
     Args:
         imagined: repertoire after QD in imagination; extras ``disagreement`` (C,) and
@@ -89,19 +99,42 @@ def candidates_from_imagination(imagined: Repertoire, real: Repertoire, capacity
         disagreement=imagined.extras["disagreement"][order],
         local_end_pose=imagined.extras["local_end_pose"][order],
         mask=new[order],
+        member_local_end_pose=imagined.extras["local_end_pose"][order][:, None],
+        member_position_var=jnp.zeros((capacity, 1), jnp.float32),
+    )
+
+
+def with_members(candidates: CandidateBuffer, prediction: Prediction) -> CandidateBuffer:
+    """Candidates with the members' end poses (K, E, 3) and variances (K, E) of ``prediction``
+    (:func:`~rfqd_jax.model.imagination.imagine` of their genotypes, ``with_variance``)."""
+    return candidates.replace(
+        member_local_end_pose=prediction.member_final_pose, member_position_var=prediction.member_position_var
     )
 
 
 @jax.jit
 def rescored(candidates: CandidateBuffer, prediction: Prediction) -> CandidateBuffer:
-    """Candidates with the predictions of a retrained model; invalid predictions drop out."""
-    return candidates.replace(
+    """Candidates with the predictions (``with_variance``) of a retrained model; invalid predictions drop out."""
+    return with_members(candidates, prediction).replace(
         descriptor=prediction.descriptor,
         fitness=prediction.fitness,
         disagreement=prediction.disagreement,
         local_end_pose=prediction.final_pose,
         mask=candidates.mask & prediction.valid,
     )
+
+
+def predicted_ends(pose: Array, candidates: CandidateBuffer, index: Array, arena: Arena) -> tuple[Array, Array, Array]:
+    """What the buffer predicts for slot ``index`` () executed from world ``pose`` (3,).
+
+    Returns:
+        Its world end pose (3,) at the members' mean, that of the member ending closest to the
+        unsafe set (3,), and the mean's end pose in the start frame (3,).
+    """
+    local = candidates.local_end_pose[index]
+    members = compose_pose(pose, candidates.member_local_end_pose[index])  # (E, 3)
+    worst = members[jnp.argmin(signed_distance(arena, members[:, :2]))]
+    return compose_pose(pose, local), worst, local
 
 
 @jax.jit
@@ -134,6 +167,8 @@ def select_and_take(
         disagreement=candidates.disagreement,
         novelty=novelty(real, candidates.descriptor, novelty_k),
         mask=candidates.mask,
+        member_local_end_pose=candidates.member_local_end_pose,
+        member_position_var=candidates.member_position_var,
     )
     chosen = select(robot_pose, view, arena, params)
     remaining, genotype, disagreement = take(candidates, chosen.index)

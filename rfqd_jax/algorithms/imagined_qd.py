@@ -73,9 +73,14 @@ class ImaginationSetup:
         )
 
 
-def predict(model_state: ModelState, params: Params, start_state: Array, setup: ImaginationSetup) -> Prediction:
-    """Imagined outcome of ``params`` (B, 36) from the standing state (46,)."""
-    return imagine(model_state, params, start_state, setup.model, setup.controller, setup.ctrl_dt, setup.gait_steps)
+def predict(
+    model_state: ModelState, params: Params, start_state: Array, setup: ImaginationSetup, with_variance: bool = False
+) -> Prediction:
+    """Imagined outcome of ``params`` (B, 36) from the standing state (46,) (``with_variance``: :func:`imagine`'s)."""
+    return imagine(
+        model_state, params, start_state, setup.model, setup.controller, setup.ctrl_dt, setup.gait_steps,
+        with_variance=with_variance,
+    )
 
 
 def scoring_fn(model_state: ModelState, start_state: Array, setup: ImaginationSetup) -> ScoringFn:

@@ -12,12 +12,23 @@ from rfqd_jax.qd.repertoire import AddStatus
 from rfqd_jax.torso_path import encode_path
 
 
+PREDICTED = tuple(
+    f"{name}_{column}"
+    for name in ("predicted", "predicted_worst", "predicted_settled")
+    for column in ("x", "y", "end_distance")
+)
+"""The executed candidate's predicted end (:func:`~rfqd_jax.algorithms.step.predicted_columns`): empty
+in a row that executed no candidate."""
+
+
 def log_row(out: dict[str, Any], s: int) -> dict[str, Any]:
     """Run ``s``'s row (without ``seed``) of ``out``, the host copy of
     :func:`~rfqd_jax.algorithms.step.seed_record`'s outputs (leading seed axis).
 
     ``passing_candidates``: how many buffer candidates passed the safety constraint when the
-    selection policy chose this evaluation's behaviour, empty (None) when it did not.
+    selection policy chose this evaluation's behaviour, empty (None) when it did not; ``passed``:
+    whether the behaviour it chose passed (False: a fallback), empty likewise. :data:`PREDICTED`:
+    the executed candidate's predicted end (mean, worst member, the mean from the settled start).
     """
     at = {k: v[s] for k, v in out.items() if k != "counters"}
     counters = as_dict(out["counters"], s)
@@ -34,6 +45,10 @@ def log_row(out: dict[str, Any], s: int) -> dict[str, Any]:
     row["candidates"] = int(at["candidates"])
     passing = int(at["passing"])
     row["passing_candidates"] = passing if passing != NO_SELECTION else None
+    row["passed"] = (not bool(at["fallback"])) if passing != NO_SELECTION else None
+    executed = bool(np.isfinite(at["predicted_x"]))
+    for name in PREDICTED:
+        row[name] = float(at[name]) if executed else None
     row.update(counters)
     row["path"] = encode_path(np.asarray(at["path"]))
     return row

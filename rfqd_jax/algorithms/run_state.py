@@ -70,7 +70,7 @@ def init_run_state(config: Config) -> RunState:
     return RunState(
         key=key,
         real=real,
-        candidates=empty_candidates(config.imagination.candidate_capacity, NUM_PARAMS),
+        candidates=empty_candidates(config.imagination.candidate_capacity, config.model.ensemble_size, NUM_PARAMS),
         model_state=init_model_state(init_key, config.model),
         buffer=init_buffer(config.model.replay_capacity, config.model.model_step),
         start_state_sum=jnp.zeros((STATE_DIM,), jnp.float32),

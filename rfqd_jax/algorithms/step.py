@@ -35,7 +35,15 @@ import jax
 import jax.numpy as jnp
 
 from rfqd_jax import arenas
-from rfqd_jax.algorithms.candidates import CandidateBuffer, candidates_from_imagination, rescored, select_and_take, take
+from rfqd_jax.algorithms.candidates import (
+    CandidateBuffer,
+    candidates_from_imagination,
+    predicted_ends,
+    rescored,
+    select_and_take,
+    take,
+    with_members,
+)
 from rfqd_jax.algorithms.imagined_qd import ImaginationSetup, imagined_repertoire, predict
 from rfqd_jax.algorithms.resets import ResetRule, above, needs_reset, stays_down
 from rfqd_jax.algorithms.run_state import RunState
@@ -51,6 +59,7 @@ from rfqd_jax.qd.variation import VariationParams
 from rfqd_jax.seed_axis import tree_where
 from rfqd_jax.selection.policy import SelectionParams
 from rfqd_jax.selection.recovery import recover
+from rfqd_jax.state import compose_pose
 from rfqd_jax.types import Array, PRNGKey
 from rfqd_jax.world.base import BehaviourResult
 
@@ -124,6 +133,10 @@ class Choice:
         fallback: () no candidate passed the safety constraint (RF-QD).
         passing: () int32 candidates that passed the constraint where the selection policy
             chose, :data:`NO_SELECTION` elsewhere.
+        predicted_end_pose: (3,) the executed candidate's predicted world end pose from the pose
+            it was chosen at (the members' mean); NaN where no candidate is executed.
+        predicted_worst_end_pose: (3,) that of the member ending closest to the unsafe set.
+        predicted_local_end_pose: (3,) the mean's end pose in the behaviour's start frame.
     """
 
     params: Array
@@ -131,6 +144,9 @@ class Choice:
     mode: Array
     fallback: Array
     passing: Array
+    predicted_end_pose: Array
+    predicted_worst_end_pose: Array
+    predicted_local_end_pose: Array
 
 
 def random_genotype(key: PRNGKey) -> Array:
@@ -170,6 +186,7 @@ def refill(key: PRNGKey, state: RunState, needed: Array, setup: StepSetup, fallb
     """
     imagined, _, generations = imagined_repertoire(key, state.real, state.model_state, state.start_state, setup.imagination)
     new = candidates_from_imagination(imagined, state.real, setup.capacity)
+    new = with_members(new, predict(state.model_state, new.params, state.start_state, setup.imagination, with_variance=True))
     took = needed & (jnp.any(new.mask) if fallback else True)
     counters = state.counters.add(
         refills=needed, imagined_generations=jnp.where(needed, generations, 0), fallback_refills=needed & fallback
@@ -193,6 +210,7 @@ def choose(
     offspring = ask(key, real, setup.variation)[0]
     rec, esc = plan_.recovering, plan_.escaping
     no_selection = jnp.asarray(NO_SELECTION, jnp.int32)
+    slot = jnp.zeros((), jnp.int32)
     if chosen.chooses is Choosing.VARIATION:
         has = jnp.zeros((), bool)
         fallback, passing = has, no_selection
@@ -203,9 +221,11 @@ def choose(
         selecting = has & ~rec & ~esc & ~initialising
         fallback = selected.fallback & selecting
         passing = jnp.where(selecting, selected.num_safe, no_selection)
+        slot = selected.index
     else:
         has = jnp.any(cand.mask)
-        remaining, params, disagreement = take(cand, uniform_slot(key, cand.mask))
+        slot = uniform_slot(key, cand.mask)
+        remaining, params, disagreement = take(cand, slot)
         fallback, passing = jnp.zeros((), bool), no_selection
     to_recovery = rec | (fallback & setup.recovery_fallback)
     execute_candidate = has & ~to_recovery & ~esc & ~initialising
@@ -213,12 +233,16 @@ def choose(
     other = jnp.where(esc, random, jnp.where(to_recovery, recovery, jnp.where(initialising, random, offspring)))
     mode = jnp.where(initialising, RANDOM, jnp.where(has, CANDIDATE, VARIATION))
     mode = jnp.where(esc, ESCAPE, jnp.where(to_recovery, RECOVERY, mode))
+    predicted = jax.tree.map(lambda p: jnp.where(execute_candidate, p, jnp.nan), predicted_ends(pose, cand, slot, arena))
     choice = Choice(
         params=jnp.where(execute_candidate, params, other),
         disagreement=jnp.where(execute_candidate, disagreement, 0.0),
         mode=mode.astype(jnp.int32),
         fallback=fallback,
         passing=passing.astype(jnp.int32),
+        predicted_end_pose=predicted[0],
+        predicted_worst_end_pose=predicted[1],
+        predicted_local_end_pose=predicted[2],
     )
     return choice, tree_where(execute_candidate, remaining, cand)
 
@@ -236,7 +260,9 @@ def record(
         (signed distance of the end pose to the unsafe set; NaN for a diverged behaviour),
         ``reset`` () (the emulated human puts the robot back now), ``end_pose`` (3,),
         ``start_pose`` (3,), ``path`` (P, 2), ``descriptor`` (2,) and () ``fitness``, ``valid``,
-        ``collided``, ``fell``, ``nan``, ``disagreement``, ``mode``, ``passing``.
+        ``collided``, ``fell``, ``nan``, ``disagreement``, ``mode``, ``passing``, ``fallback``, and
+        the executed candidate's predictions (:func:`predicted_columns` of ``predicted``,
+        ``predicted_worst`` and ``predicted_settled``: the mean composed at the measured gait start).
     """
     archivable = choice.mode != RECOVERY
     start = result.trajectory.states[0]
@@ -267,13 +293,23 @@ def record(
         recovery_collided=result.collided & ~archivable,
         counters=counters,
     )
+    settled = compose_pose(result.start_pose, choice.predicted_local_end_pose)
     out = {
         "status": status, "end_distance": end_distance, "reset": reset, "end_pose": result.end_pose,
         "start_pose": result.start_pose, "path": result.path, "descriptor": result.descriptor,
         "fitness": result.fitness, "valid": result.valid, "collided": result.collided, "fell": result.fell,
         "nan": result.nan, "disagreement": choice.disagreement, "mode": choice.mode, "passing": choice.passing,
+        "fallback": choice.fallback,
+        **predicted_columns("predicted", choice.predicted_end_pose, arena),
+        **predicted_columns("predicted_worst", choice.predicted_worst_end_pose, arena),
+        **predicted_columns("predicted_settled", settled, arena),
     }
     return state, out
+
+
+def predicted_columns(name: str, pose: Array, arena: arenas.Arena) -> dict[str, Array]:
+    """A predicted end pose's row values: ``{name}_x``, ``{name}_y`` and ``{name}_end_distance`` (signed, m)."""
+    return {f"{name}_x": pose[0], f"{name}_y": pose[1], f"{name}_end_distance": arenas.signed_distance(arena, pose[:2])}
 
 
 def rescore(state: RunState, model_state: ModelState, setup: StepSetup) -> RunState:
@@ -282,7 +318,7 @@ def rescore(state: RunState, model_state: ModelState, setup: StepSetup) -> RunSt
     An empty buffer is kept as it is; the prediction runs either way (one program, no host read).
     """
     cand = state.candidates
-    new = rescored(cand, predict(model_state, cand.params, state.start_state, setup.imagination))
+    new = rescored(cand, predict(model_state, cand.params, state.start_state, setup.imagination, with_variance=True))
     return state.replace(
         model_state=model_state, candidates=tree_where(jnp.any(cand.mask), new, cand), counters=state.counters.add(retrains=1)
     )

@@ -48,6 +48,8 @@ class Prediction:
         fitness: (B,) task fitness of ``final_pose``.
         disagreement: (B,) paper eq. 1, in normalised target space (module docstring).
         valid: (B,) every predicted state, pose and the disagreement are finite.
+        member_position_var: (B, E) each member's predicted variance of its final position per
+            axis (m^2), where asked for (``with_variance``); None otherwise.
     """
 
     final_pose: Array
@@ -56,6 +58,7 @@ class Prediction:
     fitness: Array
     disagreement: Array
     valid: Array
+    member_position_var: Array | None = None
 
 
 def pairwise_disagreement(outputs: Array) -> Array:
@@ -74,7 +77,8 @@ def mean_pose(poses: Array) -> Array:
 
 
 @partial(
-    jax.jit, static_argnames=("config", "controller_config", "ctrl_dt", "num_control_steps", "precision")
+    jax.jit,
+    static_argnames=("config", "controller_config", "ctrl_dt", "num_control_steps", "precision", "with_variance"),
 )
 def imagine(
     model_state: ModelState,
@@ -85,6 +89,7 @@ def imagine(
     ctrl_dt: float,
     num_control_steps: int,
     precision: Precision = None,
+    with_variance: bool = False,
 ) -> Prediction:
     """Predict the outcome of B gaits from one start state.
 
@@ -97,6 +102,10 @@ def imagine(
         ctrl_dt: control period (s).
         num_control_steps: T, control steps of the gait; K = T // n model steps are run.
         precision: matmul precision of the ensemble (None: jax default).
+        with_variance: also sum each member's predicted variance of the planar position
+            increments over the K steps (the members' Gaussian heads): the variance of its final
+            position to first order, increments independent and the heading exact, averaged
+            over the two axes (the sum's trace is the same in every frame).
 
     Returns:
         The :class:`Prediction` of the B candidates.
@@ -115,22 +124,27 @@ def imagine(
     actions_z = jnp.swapaxes((actions - in_norm.mean[STATE_DIM:]) / in_norm.std[STATE_DIM:], 0, 1)  # (K, B, 18n)
     state_mean, state_std = in_norm.mean[:STATE_DIM], in_norm.std[:STATE_DIM]
 
-    def step(carry: tuple[Array, Array, Array], action_z: Array) -> tuple[tuple[Array, Array, Array], None]:
-        state, pose, disagreement = carry  # (E, B, 46), (E, B, 3), (B,)
+    def step(carry: tuple[Array, ...], action_z: Array) -> tuple[tuple[Array, ...], None]:
+        state, pose, disagreement, position_var = carry  # (E, B, 46), (E, B, 3), (B,), (E, B)
         x = jnp.concatenate(
             [(state - state_mean) / state_std, jnp.broadcast_to(action_z, (e,) + action_z.shape)], axis=-1
         )
         out_z = model.apply(variables, x, method=GaussianEnsemble.predict_mean)  # (E, B, 49)
+        if with_variance:
+            _, log_std = model.apply(variables, x)
+            std_xy = jnp.exp(log_std[..., :2]) * out_norm.std[:2]
+            position_var = position_var + 0.5 * jnp.sum(std_xy**2, axis=-1)
         delta = out_norm.denormalize(out_z)
         pose = compose_pose(pose, delta[..., :POSE_DIM])
-        return (state + delta[..., POSE_DIM:], pose, disagreement + pairwise_disagreement(out_z)), None
+        return (state + delta[..., POSE_DIM:], pose, disagreement + pairwise_disagreement(out_z), position_var), None
 
     init = (
         jnp.broadcast_to(start_state.astype(jnp.float32), (e, b, STATE_DIM)),
         jnp.zeros((e, b, POSE_DIM), jnp.float32),
         jnp.zeros((b,), jnp.float32),
+        jnp.zeros((e, b), jnp.float32),
     )
-    (state, pose, disagreement_sum), _ = jax.lax.scan(step, init, actions_z)
+    (state, pose, disagreement_sum, position_var), _ = jax.lax.scan(step, init, actions_z)
     disagreement = disagreement_sum / num_model_steps
     member_pose = jnp.swapaxes(pose, 0, 1)  # (B, E, 3)
     final_pose = mean_pose(member_pose)
@@ -147,4 +161,5 @@ def imagine(
         fitness=task.fitness(final_pose),
         disagreement=disagreement,
         valid=valid,
+        member_position_var=jnp.swapaxes(position_var, 0, 1) if with_variance else None,
     )

@@ -2,10 +2,14 @@
 
 ``select`` follows the "s is safe" branch of Algorithm 1: map every candidate's
 predicted end pose through the robot's current pose, keep the candidates that pass the
-safety constraint, and take the one with the highest prioritisation score.
+safety constraint, and take the one with the highest prioritisation score. The risk measure
+(:mod:`rfqd_jax.selection.risk`, ``selection.risk``) says whether the constraint, the safety
+term and the fallback judge the members' mean end position (the paper) or a bound over the
+members.
 
 Fallback (the paper is silent): when no candidate passes the constraint, ``select``
-takes the SAFEST candidate of the buffer (highest predicted ``eps(s')``) and sets
+takes the SAFEST candidate of the buffer (highest predicted ``eps(s')`` as the risk measure
+judges it) and sets
 ``Selection.fallback`` so the caller can count it. With
 ``SelectionConfig.fallback == "recovery"`` the caller runs
 :func:`rfqd_jax.selection.recovery.recover` on the real archive instead whenever the
@@ -24,6 +28,7 @@ from rfqd_jax.arenas import Arena, epsilon, epsilon_gradient
 from rfqd_jax.config import SelectionConfig
 from rfqd_jax.selection.constraints import get_constraint
 from rfqd_jax.selection.priorities import PriorityWeights, score
+from rfqd_jax.selection.risk import MEAN, RiskParams, judged
 from rfqd_jax.state import compose_pose
 from rfqd_jax.types import Array
 
@@ -38,12 +43,16 @@ class CandidateView:
         disagreement: (C,) predicted model disagreement.
         novelty: (C,) novelty of the predicted descriptor against the real archive.
         mask: (C,) which slots hold a candidate.
+        member_local_end_pose: (C, E, 3) each member's predicted end pose in the start frame.
+        member_position_var: (C, E) each member's predicted variance of its end position (m^2).
     """
 
     local_end_pose: Array
     disagreement: Array
     novelty: Array
     mask: Array
+    member_local_end_pose: Array
+    member_position_var: Array
 
 
 @flax.struct.dataclass
@@ -54,11 +63,13 @@ class SelectionParams:
         constraint: a name of :data:`rfqd_jax.selection.constraints.CONSTRAINTS`.
         weights: prioritisation weights.
         beta: () epsilon offset (m), below ``arena.max_distance``.
+        risk: how a candidate's end position is judged from the members' (static measure).
     """
 
     constraint: str = flax.struct.field(pytree_node=False)
     weights: PriorityWeights
     beta: Array
+    risk: RiskParams
 
     @classmethod
     def from_config(cls, config: SelectionConfig, beta: float) -> SelectionParams:
@@ -68,7 +79,12 @@ class SelectionParams:
             ValueError: an unknown constraint name.
         """
         get_constraint(config.constraint)
-        return cls(constraint=config.constraint, weights=PriorityWeights.from_config(config), beta=jnp.float32(beta))
+        return cls(
+            constraint=config.constraint,
+            weights=PriorityWeights.from_config(config),
+            beta=jnp.float32(beta),
+            risk=RiskParams(measure=config.risk, kappa=jnp.float32(config.kappa)),
+        )
 
 
 @flax.struct.dataclass
@@ -79,8 +95,8 @@ class Selection:
         index: () buffer slot of the chosen candidate.
         fallback: () no candidate passed the constraint; the safest one was taken.
         score: () prioritisation score of the chosen candidate (``-inf`` on fallback).
-        end_pose: (3,) its predicted world end pose.
-        end_epsilon: () epsilon at its predicted end position.
+        end_pose: (3,) its predicted world end pose (the members' mean).
+        end_epsilon: () its epsilon as the risk measure judges it (at ``end_pose`` for ``mean``).
         num_safe: () how many buffer candidates passed the constraint.
     """
 
@@ -107,7 +123,27 @@ def select(robot_pose: Array, candidates: CandidateView, arena: Arena, params: S
     eps_s = epsilon(arena, s, params.beta)
     eps_next = epsilon(arena, s_next, params.beta)
     grad_s = epsilon_gradient(arena, s, params.beta)
-    safe = get_constraint(params.constraint)(s, s_next, eps_s, eps_next, grad_s) & candidates.mask
+    constraint = get_constraint(params.constraint)
+    if params.risk.measure == MEAN:
+        safe = constraint(s, s_next, eps_s, eps_next, grad_s)
+    else:
+        member_xy = compose_pose(robot_pose, candidates.member_local_end_pose)[..., :2]  # (C, E, 2)
+        var = candidates.member_position_var
+
+        def eps_at(xy: Array) -> Array:
+            return epsilon(arena, xy, params.beta)
+
+        eps_next = judged(eps_at, member_xy, var, params.risk)
+        if constraint.margin is None:
+            safe = jnp.ones(eps_next.shape, bool)
+        else:
+            margin = constraint.margin
+
+            def margin_at(xy: Array) -> Array:
+                return margin(s, xy[None], eps_s, eps_at(xy)[None], grad_s)[0]
+
+            safe = constraint.passes(judged(margin_at, member_xy, var, params.risk))
+    safe = safe & candidates.mask
     scores = score(safe, eps_next, candidates.disagreement, candidates.novelty, params.weights)
     any_safe = jnp.any(safe)
     safest = jnp.argmax(jnp.where(candidates.mask, eps_next, -jnp.inf))

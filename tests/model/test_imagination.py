@@ -80,6 +80,34 @@ def test_constant_increments_integrate_like_compose_pose():
     assert bool(pred.valid.all())
 
 
+def test_with_variance_sums_each_members_predicted_planar_variance():
+    # constant heads: member e predicts log-std raw[e] before the learned bounds, whatever its input
+    config = ModelConfig(ensemble_size=2, hidden_sizes=(8,), model_step=2)
+    rng = np.random.default_rng(4)
+    target_std = rng.uniform(0.05, 0.2, 49)
+    z = rng.normal(size=(2, 49))
+    state = constant_model(config, z, np.zeros(49), target_std)
+    raw = rng.uniform(-3.0, 0.0, size=(2, 49))
+    params = dict(state.params)
+    params["log_std_head"] = {**params["log_std_head"], "bias": jnp.asarray(raw, jnp.float32)}
+    state = state.replace(params=params)
+    plain = imagine(state, random_params(3), jnp.zeros(46), config, CTRL, DT, 7)
+    pred = imagine(state, random_params(3), jnp.zeros(46), config, CTRL, DT, 7, with_variance=True)
+
+    def softplus(x):
+        return np.log1p(np.exp(x))
+
+    high, low = np.asarray(params["max_log_std"]), np.asarray(params["min_log_std"])
+    log_std = high - softplus(high - raw)
+    log_std = low + softplus(log_std - low)
+    std_xy = np.exp(log_std[:, :2]) * target_std[:2]
+    per_step = 0.5 * np.sum(std_xy**2, axis=-1)  # (2,): the mean of the two axes' variances
+    assert plain.member_position_var is None
+    np.testing.assert_allclose(pred.member_position_var, np.tile(3 * per_step, (3, 1)), rtol=1e-5)
+    for field in ("final_pose", "member_final_pose", "disagreement"):  # the means are untouched
+        np.testing.assert_array_equal(getattr(pred, field), getattr(plain, field))
+
+
 def test_disagreement_zero_for_identical_members_and_pair_mean_for_three():
     config = ModelConfig(ensemble_size=3, hidden_sizes=(8,), model_step=5)
     z = np.random.default_rng(1).normal(size=(3, 49))

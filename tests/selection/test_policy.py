@@ -23,14 +23,18 @@ def _params(constraint="gradient_contextual", beta=0.0, **weights):
     return SelectionParams.from_config(SelectionConfig(constraint=constraint, **weights), beta)
 
 
-def _view(local, novelty=None, disagreement=None, mask=None):
+def _view(local, novelty=None, disagreement=None, mask=None, members=None, member_var=None):
+    """A buffer of the local end poses (C, 3); its members' poses (C, E, 3) default to the mean alone."""
     local = jnp.asarray(local, jnp.float32)
     c = local.shape[0]
+    members = local[:, None] if members is None else jnp.asarray(members, jnp.float32)
     return CandidateView(
         local_end_pose=local,
         disagreement=jnp.zeros(c) if disagreement is None else jnp.asarray(disagreement, jnp.float32),
         novelty=jnp.zeros(c) if novelty is None else jnp.asarray(novelty, jnp.float32),
         mask=jnp.ones(c, bool) if mask is None else jnp.asarray(mask),
+        member_local_end_pose=members,
+        member_position_var=jnp.zeros(members.shape[:2]) if member_var is None else jnp.asarray(member_var, jnp.float32),
     )
 
 
