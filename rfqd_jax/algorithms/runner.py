@@ -36,7 +36,7 @@ from rfqd_jax.algorithms.step import Choice, StepSetup
 from rfqd_jax.algorithms.variants import Choosing
 from rfqd_jax.config import Config, ConfigError
 from rfqd_jax.model.training import TrainReport, train
-from rfqd_jax.seed_axis import stack_trees, where_seeds
+from rfqd_jax.seed_axis import stack_trees
 from rfqd_jax.selection.policy import SelectionParams
 from rfqd_jax.sharding import (
     check_divisible,
@@ -114,14 +114,13 @@ class Runner:
         self.state = self.place(state)
         self.evaluation = int(np.asarray(self.state.counters.evaluations)[0])
 
-    def _refill(self, keys: PRNGKey, needed: np.ndarray | Array, fallback: bool) -> Array:
-        """Refill the buffers of the ``needed`` (S,) runs by imagination; returns the (S,) runs that took theirs."""
+    def _refill(self, keys: PRNGKey, needed: np.ndarray | Array, fallback: bool) -> None:
+        """Refill the buffers of the ``needed`` (S,) runs by imagination (``fallback``: :func:`~rfqd_jax.algorithms.step.refill`'s)."""
         state = self.state
         if self.mesh is not None and self._seed_mesh is None:  # a single run's imagination batch split over devices
             keys, state, needed = replicate((keys, state, needed), self.mesh)
-        state, took = seed_refill(keys, state, needed, self.setup, fallback, self._seed_mesh)
+        state, _ = seed_refill(keys, state, needed, self.setup, np.bool_(fallback), self._seed_mesh)
         self.state = self.place(state)
-        return took
 
     def _choose(self, keys: tuple[PRNGKey, ...], poses: Array) -> Choice:
         """Every run's behaviour; refills the buffers that need it (and, with
@@ -137,11 +136,9 @@ class Runner:
         if self.setup.algorithm.chooses is Choosing.SELECTION and self.config.selection.refill_on_fallback and not initialising:
             again = np.asarray(choice.fallback) & ~needed  # a run that refilled this step does not again
             if again.any():
-                took = self._refill(keys[1], again, fallback=True)
-                second, second_remaining = seed_choose(
-                    keys[0], self.state, poses, self.arena, self.selection, plan, initialising, self.setup
-                )
-                choice, remaining = where_seeds(took, (second, second_remaining), (choice, remaining))
+                # a run that kept its buffer chooses again from the same state and key: the same choice
+                self._refill(keys[1], again, fallback=True)
+                choice, remaining = seed_choose(keys[0], self.state, poses, self.arena, self.selection, plan, initialising, self.setup)
         self.state = self.state.replace(candidates=remaining)
         return choice
 

@@ -33,11 +33,13 @@ seed_plan = jax.jit(jax.vmap(plan, in_axes=(0, 0, 0, None, None)), static_argnam
 """:func:`plan` for S runs: states, poses (S, 3) and arenas with a seed axis, ``initialising`` () shared."""
 
 
-@partial(jax.jit, static_argnames=("setup", "fallback", "mesh"))
+@partial(jax.jit, static_argnames=("setup", "mesh"))
 def seed_refill(
-    keys: PRNGKey, state: RunState, needed: Array, setup: StepSetup, fallback: bool, mesh: Mesh | None = None
+    keys: PRNGKey, state: RunState, needed: Array, setup: StepSetup, fallback: Array, mesh: Mesh | None = None
 ) -> tuple[RunState, Array]:
     """:func:`refill` for S runs with (S,) keys and ``needed``; the runs not in need keep their state.
+
+    ``fallback`` (): whether these are the second-chance refills of :func:`refill`.
 
     The seeds are mapped as ``setup.seed_mapping`` (``model.seed_mapping``) says: ``map`` runs
     imagination only for the runs that need it, one after the other, each as the unbatched

@@ -177,17 +177,18 @@ def plan(state: RunState, pose: Array, arena: arenas.Arena, initialising: Array,
     return Plan(recovering=danger & ~escaping, escaping=escaping, needs_refill=chosen.uses_model & ~initialising & ~danger & empty)
 
 
-def refill(key: PRNGKey, state: RunState, needed: Array, setup: StepSetup, fallback: bool) -> tuple[RunState, Array]:
+def refill(key: PRNGKey, state: RunState, needed: Array, setup: StepSetup, fallback: Array) -> tuple[RunState, Array]:
     """QD in imagination if ``needed`` (); the run's state with the new candidates, and () whether it took them.
 
-    ``fallback``: a second-chance refill of a buffer with no passing candidate
+    ``fallback`` (): a second-chance refill of a buffer with no passing candidate
     (``selection.refill_on_fallback``): the new buffer is taken only if imagination found a
     candidate (else the old one and its choice stand), and it counts in ``fallback_refills``.
+    Traced, so that both refills are one program: the first fallback of a run compiles nothing.
     """
     imagined, _, generations = imagined_repertoire(key, state.real, state.model_state, state.start_state, setup.imagination)
     new = candidates_from_imagination(imagined, state.real, setup.capacity)
     new = with_members(new, predict(state.model_state, new.params, state.start_state, setup.imagination, with_variance=True))
-    took = needed & (jnp.any(new.mask) if fallback else True)
+    took = needed & (jnp.any(new.mask) | ~fallback)
     counters = state.counters.add(
         refills=needed, imagined_generations=jnp.where(needed, generations, 0), fallback_refills=needed & fallback
     )
