@@ -1,16 +1,17 @@
 """What RF-QD should do when no candidate passes the safety constraint (beyond the paper).
 
 The paper's Algorithm 1 takes the argmax over the safe candidates and is silent when there are
-none. ``selection.fallback = safest`` runs the candidate of highest predicted epsilon (Table 1's
-RF-QD); ``recovery`` runs the recovery policy instead; ``selection.refill_on_fallback`` first
-refills the candidate buffer by imagination and selects again, then runs the safest. All on
-Table 1's setting (circle r = 2 m, gradient-contextual constraint, novelty prioritisation).
+none. ``selection.refill_on_fallback`` (the default) first refills the candidate buffer by
+imagination and selects again, then runs the candidate of highest predicted epsilon (Table 1's
+RF-QD); with it off (the literal reading) ``selection.fallback = safest`` runs that candidate at
+once and ``recovery`` runs the recovery policy instead. All on Table 1's setting (circle
+r = 2 m, gradient-contextual constraint, novelty prioritisation).
 
     python experiments/fallback.py                       # 10 seeds x 10,000 evaluations
     python experiments/fallback.py --budget 500 --seeds 5 --tag _cpu500 model.hidden_sizes=[64,64] model.model_step=10
 
-The ``safest`` variant is Table 1's RF-QD run (``RUNS/table1{tag}/rf_qd``): with the same
-``--runs``, ``--tag`` and overrides as ``table1.py`` its finished runs are reused. Writes
+The ``refill_then_safest`` variant is Table 1's RF-QD run (``RUNS/table1{tag}/rf_qd``): with the
+same ``--runs``, ``--tag`` and overrides as ``table1.py`` its finished runs are reused. Writes
 ``results/fallback{tag}.csv``, ``.md`` and ``.png`` (steps outside and QD-score over evaluations).
 """
 
@@ -25,10 +26,11 @@ import numpy as np  # noqa: E402
 
 from common import CONFIGS, arguments, budget_line, curves_figure, exits_after_fallback, finals, mean_std, run_grid, write_table  # noqa: E402
 
+LITERAL = "selection.refill_on_fallback=false"
 VARIANTS = {  # run directory -> (label, overrides beside loop.algorithm=rf_qd)
-    "rf_qd": ("safest", []),
-    "rf_qd_fallback_recovery": ("recovery", ["selection.fallback=recovery"]),
-    "rf_qd_refill_on_fallback": ("refill_then_safest", ["selection.refill_on_fallback=true"]),
+    "rf_qd_literal": ("safest", [LITERAL]),
+    "rf_qd_fallback_recovery": ("recovery", [LITERAL, "selection.fallback=recovery"]),
+    "rf_qd": ("refill_then_safest", []),
 }
 KEYS = ("steps_outside", "resets", "recovery_steps", "fallbacks", "refills", "fallback_refills", "qd_score", "coverage")
 

@@ -3,6 +3,9 @@
     python experiments/table1.py                        # full: 10,000 evaluations x 10 seeds
     python experiments/table1.py --budget 300 --seeds 3 --tag _cpu300 model.hidden_sizes=[64,64] model.model_step=10
 
+RF-QD runs with the package's defaults, refilling its candidate buffer before a fallback; the
+paper's literal reading (no refill) is ``fallback.py``'s ``safest`` variant.
+
 Writes ``results/table1{tag}.md`` (resets, steps outside, recovery steps: mean ± std over
 seeds, beside the paper's), ``results/table1{tag}.csv``, ``results/fig_trajectory{tag}.png``
 and ``results/fig_baselines_performance{tag}.png``.

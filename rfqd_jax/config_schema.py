@@ -195,7 +195,7 @@ class SelectionConfig:
     # and model and select again; ``fallback`` applies only if still none passes (or the step
     # had refilled already). The paper is silent on this case; false is its literal reading
     # (take ``fallback`` at once), which steps outside far more often at Table 1's scale
-    refill_on_fallback: bool = False
+    refill_on_fallback: bool = True
     # how the constraint, the safety term and the fallback judge a candidate's predicted end
     # position (rfqd_jax.selection.risk): at the ensemble's mean (the paper), at its worst
     # member, or by a lower confidence bound ``kappa`` standard deviations below the mean

@@ -79,16 +79,17 @@ a resume may change them (``loop.budget=20000`` extends a finished run exactly a
 with that budget would have gone on)."""
 
 
-BEHAVIOUR_BEFORE = {("loop", "fall_reset_after"): 0}
+BEHAVIOUR_BEFORE = {("loop", "fall_reset_after"): 0, ("selection", "refill_on_fallback"): False}
 """Keys whose default is not the behaviour before they existed, with the value that is: a run
 begun before ``loop.fall_reset_after`` never reset a fallen robot, so resuming it with the
-default is a config change (``loop.fall_reset_after=0`` resumes it exactly)."""
+default is a config change (``loop.fall_reset_after=0`` resumes it exactly); likewise a run begun
+before ``selection.refill_on_fallback`` took the fallback at once."""
 
 
 def _with_defaults(saved: dict[str, Any]) -> dict[str, Any]:
     """A checkpoint's config with the keys added since it was written at the behaviour before them.
 
-    Mostly a new key's default is that behaviour (e.g. ``selection.refill_on_fallback``), so a
+    Mostly a new key's default is that behaviour (e.g. ``selection.risk``), so a
     run begun before the key existed resumes; :data:`BEHAVIOUR_BEFORE` names the others. A
     saved config that no longer validates (a key since removed) is compared as it is, and the
     difference is reported.

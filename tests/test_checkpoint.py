@@ -157,12 +157,23 @@ def _saved_before(section: str, key: str, tmp_path: Path, monkeypatch) -> RunChe
 
 
 def test_a_checkpoint_older_than_a_config_key_resumes_with_its_default(tmp_path: Path, monkeypatch):
-    """A checkpoint written before ``selection.refill_on_fallback`` existed resumes; setting the key on is a change."""
-    store = _saved_before("selection", "refill_on_fallback", tmp_path, monkeypatch)
+    """A checkpoint written before ``selection.risk`` existed resumes (its default, ``mean``, is the
+    behaviour before it); setting another measure is a change, named."""
+    store = _saved_before("selection", "risk", tmp_path, monkeypatch)
     resumed = _runner()
     assert store.restore(resumed).evaluation == 1
+    with pytest.raises(CheckpointError, match=r"changed: selection.risk\)"):
+        store.restore(_runner("selection.risk=lcb"))
+
+
+def test_a_checkpoint_older_than_the_refill_resumes_as_it_began_only_with_it_off(tmp_path: Path, monkeypatch):
+    """Runs begun before ``selection.refill_on_fallback`` took the fallback at once: the default
+    (true) is a change for them, named; ``selection.refill_on_fallback=false`` resumes them exactly."""
+    store = _saved_before("selection", "refill_on_fallback", tmp_path, monkeypatch)
     with pytest.raises(CheckpointError, match=r"changed: selection.refill_on_fallback\)"):
-        store.restore(_runner("selection.refill_on_fallback=true"))
+        store.restore(_runner())
+    resumed = _runner("selection.refill_on_fallback=false")
+    assert store.restore(resumed).evaluation == 1
 
 
 def test_a_checkpoint_older_than_the_fall_reset_resumes_as_it_began_only_with_it_off(tmp_path: Path, monkeypatch):

@@ -114,4 +114,4 @@ def test_the_described_schema_lists_every_key_with_its_default():
         for key in dataclasses.fields(value):
             assert f"{key.name}=" in flat, (section.name, key.name)
     assert "budget=10000," in flat and "log_every=100," in flat and "hidden_sizes=[500, 500]," in flat
-    assert "algorithm=rf_qd (rf_qd|da_qd|naive_da_qd|vanilla_qd)," in flat and "refill_on_fallback=false," in flat
+    assert "algorithm=rf_qd (rf_qd|da_qd|naive_da_qd|vanilla_qd)," in flat and "refill_on_fallback=true," in flat

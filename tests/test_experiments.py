@@ -417,15 +417,16 @@ def test_a_sigterm_to_the_script_stops_its_runs_too(tmp_path):
 
 
 @pytest.mark.slow
-def test_fallback_script_reuses_table1s_rf_qd_runs_and_runs_the_recovery_fallback(per_seed_sweep):
+def test_fallback_script_reuses_table1s_rf_qd_runs_and_runs_the_literal_fallbacks(per_seed_sweep):
     runs = per_seed_sweep / "runs" / "table1_t"
     logs = sorted((runs / "rf_qd").rglob("metrics.csv"))
     stamps = [p.stat().st_mtime_ns for p in logs]
     proc = _sweep("fallback.py", per_seed_sweep, "--budget", "10", "--seeds", "2", "--jobs", "2", *TINY, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert [p.stat().st_mtime_ns for p in logs] == stamps  # Table 1's RF-QD is the "safest" variant, not run again
+    assert [p.stat().st_mtime_ns for p in logs] == stamps  # Table 1's RF-QD is the refill variant, not run again
     # each variant's seeds in one process (the default), Table 1's rf_qd not at all
-    assert "finished rf_qd_fallback_recovery seeds 0, 1" in proc.stdout and "finished rf_qd seed" not in proc.stdout
+    assert "finished rf_qd_literal seeds 0, 1" in proc.stdout and "finished rf_qd_fallback_recovery seeds 0, 1" in proc.stdout
+    assert "finished rf_qd seed" not in proc.stdout
     rows = list(csv.DictReader((per_seed_sweep / "results" / "fallback_t.csv").open()))
     assert [(r["fallback"], r["seed"]) for r in rows] == [
         (fb, s) for fb in ("safest", "recovery", "refill_then_safest") for s in ("0", "1")

@@ -5,7 +5,7 @@
 # (KEY=VALUE for every run, e.g. "loop.checkpoint_every=500" so that T1 cuts off less), RUN_ONLY
 # (e.g. "da_qd,rf_qd": only those variants and no tables; Vanilla-QD needs no GPU), SCRIPT (default
 # table1.py; fallback.py runs its variants on Table 1's config, into the same run directory, e.g.
-# SCRIPT=fallback.py RUN_ONLY=rf_qd_fallback_recovery,rf_qd_refill_on_fallback). Each budget's
+# SCRIPT=fallback.py RUN_ONLY=rf_qd_literal,rf_qd_fallback_recovery). Each budget's
 # tables and figures go to results_<budget>/ in $OUT/results.tgz, the run logs to
 # $OUT/runs_<variant>.tar.xz (.gz where xz is missing).
 # The runs stay in /tmp/runs on the machine: running the script again there with a larger budget

@@ -62,7 +62,8 @@ def _assert_same_archives(batched: Runner, runners: list[Runner]) -> None:
 
 
 def test_rf_qd_batched_equals_sequential_runs():
-    config = _config("rf_qd", "arena.beta=0.1")  # recovery starts 0.1 m before the unsafe set
+    # recovery starts 0.1 m before the unsafe set; the fallback at once, so that one seed falls back
+    config = _config("rf_qd", "arena.beta=0.1", "selection.refill_on_fallback=false")
     sequential, runners = zip(*(_sequential(config, s) for s in SEEDS))
     batched = Runner(config, SEEDS)
     rows = [batched.step() for _ in range(EVALUATIONS)]
@@ -101,9 +102,9 @@ def test_escapes_of_a_pinned_seed_batched_equal_sequential_runs():
 
 
 def test_refill_on_fallback_refills_where_the_run_would_fall_back_and_batched_equals_sequential():
-    """The runs agree with the plain ones up to their first fallback, where they refill instead."""
-    plain_config = _config("rf_qd", "arena.beta=0.1")
-    config = _config("rf_qd", "arena.beta=0.1", "selection.refill_on_fallback=true")
+    """The runs (the default) agree with the literal ones up to their first fallback, where they refill instead."""
+    plain_config = _config("rf_qd", "arena.beta=0.1", "selection.refill_on_fallback=false")
+    config = _config("rf_qd", "arena.beta=0.1")
     plain, option = _alone(plain_config, 0), _alone(config, 0)
     for _ in range(EVALUATIONS):
         a, b = plain.step()[0], option.step()[0]
