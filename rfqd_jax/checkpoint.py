@@ -18,13 +18,8 @@ checkpoint 40 again.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
-import logging
-import os
-import re
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -37,6 +32,7 @@ from rfqd_jax.algorithms.run_state import RunState
 from rfqd_jax.atomic import os_error_in, write_atomic
 from rfqd_jax.config import config_to_dict
 from rfqd_jax.model.replay_buffer import ReplayBuffer, init_buffer
+from rfqd_jax.orbax_errors import orbax_errors_unlogged, tensorstore_os_error
 from rfqd_jax.resume_rules import CheckpointError, check_belongs, check_shapes
 
 if TYPE_CHECKING:
@@ -126,34 +122,6 @@ def _file_digests(step_dir: Path) -> dict[str, str]:
     return {str(p.relative_to(step_dir)): hashlib.sha256(p.read_bytes()).hexdigest() for p in files}
 
 
-@contextlib.contextmanager
-def _orbax_errors_unlogged() -> Iterator[None]:
-    """Orbax's writer threads log a failed write with its traceback (``absl`` ERROR) before the
-    save raises it: the save's caller reports the error (a full disk in one line), so not twice."""
-    logger = logging.getLogger("absl")
-    level = logger.level
-    logger.setLevel(logging.CRITICAL)
-    try:
-        yield
-    finally:
-        logger.setLevel(level)
-
-
-_TENSORSTORE_OS_ERROR = re.compile(r"\[os_error_code='(\d+)'\]")
-_TENSORSTORE_FILE = re.compile(r'Failed (?:writing|to open): "([^"]+)"')
-
-
-def _tensorstore_os_error(err: BaseException) -> OSError | None:
-    """The file system error that tensorstore (orbax's array writer) reports in its message, e.g.
-    ``Failed writing: "PATH": ... No space left on device [os_error_code='28']``, as an :class:`OSError`."""
-    code = _TENSORSTORE_OS_ERROR.search(str(err))
-    if code is None:
-        return None
-    number = int(code.group(1))
-    path = _TENSORSTORE_FILE.search(str(err))
-    return OSError(number, os.strerror(number), path.group(1) if path else None)
-
-
 def has_checkpoint(run_dir: Path) -> bool:
     """Whether ``run_dir`` holds a checkpoint that :meth:`RunCheckpoints.steps` lists (a run to resume).
 
@@ -193,10 +161,10 @@ class RunCheckpoints:
                 the checkpoints committed before are untouched.
         """
         try:
-            with _orbax_errors_unlogged():
+            with orbax_errors_unlogged():
                 self._save(runner)
         except Exception as err:
-            failed = os_error_in(err) or _tensorstore_os_error(err)
+            failed = os_error_in(err) or tensorstore_os_error(err)
             if failed is None:
                 raise
             where = failed.filename or str(self._root / str(runner.evaluation))

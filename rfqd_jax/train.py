@@ -89,7 +89,7 @@ def _help_epilog() -> str:
     """``--help``'s list of config sections and keys (with the schema's defaults), and the exit statuses."""
     import textwrap
 
-    from rfqd_jax.config import describe_schema
+    from rfqd_jax.config_help import describe_schema
 
     head = (
         "config keys, set with KEY=VALUE (e.g. loop.budget=2000); the schema's defaults are shown (the "

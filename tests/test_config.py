@@ -101,7 +101,7 @@ def test_an_unknown_key_names_the_closest_one(override, message):
 def test_the_described_schema_lists_every_key_with_its_default():
     import dataclasses
 
-    from rfqd_jax.config import describe_schema
+    from rfqd_jax.config_help import describe_schema
 
     text = describe_schema()
     flat = " ".join(text.split())  # the wrapping aside

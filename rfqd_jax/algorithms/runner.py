@@ -32,7 +32,8 @@ from rfqd_jax.algorithms.imagined_qd import ImaginationSetup
 from rfqd_jax.algorithms.rows import log_rows
 from rfqd_jax.algorithms.run_state import RunState, init_run_states, seed_step_keys
 from rfqd_jax.algorithms.seed_step import seed_choose, seed_plan, seed_record, seed_refill, seed_rescore
-from rfqd_jax.algorithms.step import Choice, StepSetup
+from rfqd_jax.algorithms.step import Choice
+from rfqd_jax.algorithms.step_setup import StepSetup
 from rfqd_jax.algorithms.variants import Choosing
 from rfqd_jax.config import Config, ConfigError
 from rfqd_jax.model.training import TrainReport, train

@@ -15,7 +15,8 @@ from jax.sharding import Mesh
 
 from rfqd_jax import arenas
 from rfqd_jax.algorithms.run_state import RunState
-from rfqd_jax.algorithms.step import Choice, StepSetup, choose, plan, record, refill, rescore
+from rfqd_jax.algorithms.step import Choice, choose, plan, record, refill, rescore
+from rfqd_jax.algorithms.step_setup import StepSetup
 from rfqd_jax.qd.metrics import archive_stats
 from rfqd_jax.qd.repertoire import Repertoire
 from rfqd_jax.seed_axis import map_seeds

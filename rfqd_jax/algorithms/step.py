@@ -28,8 +28,6 @@ the same whatever runs beside it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import flax.struct
 import jax
 import jax.numpy as jnp
@@ -44,18 +42,16 @@ from rfqd_jax.algorithms.candidates import (
     take,
     with_members,
 )
-from rfqd_jax.algorithms.imagined_qd import ImaginationSetup, imagined_repertoire, predict
-from rfqd_jax.algorithms.resets import ResetRule, above, needs_reset, stays_down
+from rfqd_jax.algorithms.imagined_qd import imagined_repertoire, predict
+from rfqd_jax.algorithms.resets import needs_reset, stays_down
 from rfqd_jax.algorithms.run_state import RunState
-from rfqd_jax.algorithms.variants import Algorithm, Choosing, algorithm
-from rfqd_jax.algorithms.qd_params import variation_params
-from rfqd_jax.config import Config
+from rfqd_jax.algorithms.step_setup import StepSetup
+from rfqd_jax.algorithms.variants import Choosing
 from rfqd_jax.controller import NUM_PARAMS
 from rfqd_jax.model.replay_buffer import add_trajectory
 from rfqd_jax.model.model_state import ModelState
 from rfqd_jax.qd.map_elites import ask
 from rfqd_jax.qd.repertoire import AddStatus, Repertoire, add, is_filled
-from rfqd_jax.qd.variation import VariationParams
 from rfqd_jax.seed_axis import tree_where
 from rfqd_jax.selection.policy import SelectionParams
 from rfqd_jax.selection.recovery import recover
@@ -68,49 +64,6 @@ MODES = ("random", "variation", "recovery", "candidate", "escape")
 RANDOM, VARIATION, RECOVERY, CANDIDATE, ESCAPE = range(len(MODES))
 NO_SELECTION = -1
 """:attr:`Choice.passing` of a behaviour the selection policy did not choose."""
-
-
-@dataclass(frozen=True)
-class StepSetup:
-    """The static settings of a step (hashable: a jit static argument).
-
-    ``beta_above`` is the float32 threshold that decides exactly as the float64 comparison
-    ``distance > arena.beta`` (:func:`~rfqd_jax.algorithms.resets.above`).
-    """
-
-    algorithm: Algorithm
-    reset_rule: ResetRule
-    beta_above: float
-    reset_margin: float
-    escape_contact: bool
-    recovery_fallback: bool
-    novelty_k: int
-    variation: VariationParams
-    fall_reset_after: int
-    model_step: int
-    capacity: int
-    seed_mapping: str
-    imagination: ImaginationSetup
-
-    @classmethod
-    def from_config(cls, config: Config, imagination: ImaginationSetup) -> StepSetup:
-        """The step of ``config``'s algorithm and arena."""
-        chosen = algorithm(config.loop.algorithm)
-        return cls(
-            algorithm=chosen,
-            reset_rule=chosen.reset_rule(config.arena.kind),
-            beta_above=float(above(config.arena.beta)),
-            reset_margin=config.arena.reset_margin,
-            escape_contact=config.selection.escape_contact,
-            recovery_fallback=config.selection.fallback == "recovery",
-            novelty_k=config.repertoire.novelty_k,
-            variation=variation_params(config.variation),
-            fall_reset_after=config.loop.fall_reset_after,
-            model_step=config.model.model_step,
-            capacity=config.imagination.candidate_capacity,
-            seed_mapping=config.model.seed_mapping,
-            imagination=imagination,
-        )
 
 
 @flax.struct.dataclass

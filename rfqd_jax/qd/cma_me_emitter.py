@@ -30,6 +30,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from rfqd_jax.qd import cma_es
+from rfqd_jax.qd.cma_hyperparameters import cma_hyperparameters
 from rfqd_jax.qd.emitter import Scores
 from rfqd_jax.qd.repertoire import Repertoire
 from rfqd_jax.types import Array, PRNGKey
@@ -119,7 +120,7 @@ class CMAMEEmitter:
         """E distributions at uniformly random elites of ``repertoire`` (NaN if it is empty)."""
         start, key = jax.random.split(key)
         genotype_dim = repertoire.genotypes.shape[1]
-        hp = cma_es.cma_hyperparameters(genotype_dim, self.population, self.sigma0)
+        hp = cma_hyperparameters(genotype_dim, self.population, self.sigma0)
         emitters = jax.vmap(cma_es.init, in_axes=(0, None, None))(jax.random.split(start, self.num_emitters), repertoire, hp)
         samples = jnp.zeros((self.num_emitters, self.population, genotype_dim), jnp.float32)
         return CMAMEState(emitters=emitters, key=key, samples=samples, update_key=key)

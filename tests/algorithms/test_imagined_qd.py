@@ -15,6 +15,7 @@ from rfqd_jax.algorithms.qd_params import CMA_OBJECTIVES, empty_repertoire
 from rfqd_jax.config import load_config
 from rfqd_jax.model.model_state import ModelState, init_model_state
 from rfqd_jax.qd import cma_es as cma
+from rfqd_jax.qd.cma_hyperparameters import cma_hyperparameters
 from rfqd_jax.qd.cma_me_emitter import CMAMEEmitter, objective_values
 from rfqd_jax.qd.emitter import Scores
 from rfqd_jax.qd.iso_line_dd_emitter import IsoLineDDEmitter
@@ -105,7 +106,7 @@ def test_scoring_fn_is_the_prediction_with_the_archive_extras() -> None:
 def test_emitter_objectives() -> None:
     rep = grid_repertoire((2, 2), 36, -1.0, 1.0)
     rep, _ = add(rep, jnp.full((1, 36), 0.5), jnp.array([[0.3, -0.2]]), jnp.zeros(1))
-    hp = cma.cma_hyperparameters(36, 3, 0.01)
+    hp = cma_hyperparameters(36, 3, 0.01)
     states = jax.vmap(cma.init, in_axes=(0, None, None))(jax.random.split(jax.random.key(0), 2), rep, hp)
     descriptor = jnp.array([[0.3, -0.2], [1.3, -0.2], [0.3, 0.8], [0.0, 0.0], [1.0, 1.0], [-1.0, 0.5]])
     scores = Scores(

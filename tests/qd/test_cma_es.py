@@ -9,10 +9,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from rfqd_jax.qd import cma_es as cma
+from rfqd_jax.qd.cma_hyperparameters import cma_hyperparameters
 from rfqd_jax.qd.repertoire import AddStatus, Repertoire, add, grid_repertoire
 
 N, POP = 36, 50
-HP = cma.cma_hyperparameters(N, POP, 0.3)
+HP = cma_hyperparameters(N, POP, 0.3)
 ALL_NEW = jnp.full((POP,), AddStatus.NEW, jnp.int8)
 NONE_ADDED = jnp.full((POP,), AddStatus.NOT_ADDED, jnp.int8)
 
@@ -161,7 +162,7 @@ def test_random_direction_emitter_climbs_along_its_direction() -> None:
     a = jnp.asarray(np.random.default_rng(0).normal(size=(N, 2)) * 0.083, jnp.float32)
     rep = grid_repertoire((200, 200), N, -1.5, 1.5)
     rep, _ = add(rep, jnp.full((1, N), 0.5), jnp.zeros((1, 2)), jnp.zeros(1))
-    hp = cma.cma_hyperparameters(N, POP, 0.1)
+    hp = cma_hyperparameters(N, POP, 0.1)
 
     @jax.jit
     def generation(state: cma.CMAState, rep: Repertoire, key: jax.Array) -> tuple[cma.CMAState, Repertoire, jax.Array]:

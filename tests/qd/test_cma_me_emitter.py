@@ -8,6 +8,7 @@ import numpy as np
 
 from rfqd_jax.qd import AddStatus, CMAMEEmitter, ExtraObjective, FitnessObjective, Scores, add, grid_repertoire
 from rfqd_jax.qd import cma_es
+from rfqd_jax.qd.cma_hyperparameters import cma_hyperparameters
 
 G = 6
 EMITTER = CMAMEEmitter(num_emitters=3, population=10, sigma0=0.2, objective=ExtraObjective("first_gene"))
@@ -29,7 +30,7 @@ def test_init_starts_every_distribution_at_an_elite_with_the_documented_keys() -
     rep, key = archive(), jax.random.key(5)
     state = EMITTER.init(key, rep)
     start, loop_key = jax.random.split(key)
-    hp = cma_es.cma_hyperparameters(G, 10, 0.2)
+    hp = cma_hyperparameters(G, 10, 0.2)
     expected = jax.vmap(cma_es.init, in_axes=(0, None, None))(jax.random.split(start, 3), rep, hp)
     np.testing.assert_array_equal(np.asarray(state.emitters.mean), np.asarray(expected.mean))
     np.testing.assert_array_equal(jax.random.key_data(state.key), jax.random.key_data(loop_key))

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from rfqd_jax.config import ConfigError, SelectionConfig, config_from_dict, describe_schema, load_config
+from rfqd_jax.config import ConfigError, SelectionConfig, config_from_dict, load_config
+from rfqd_jax.config_help import describe_schema
 from rfqd_jax.selection.constraints import SOFT_SAFETY_WEIGHT, safety_weight
 from rfqd_jax.selection.prioritisations import CUSTOM, PRIORITISATIONS, Prioritisation
 from rfqd_jax.selection.priorities import PriorityWeights
