@@ -5,6 +5,7 @@ default refill, and with the refill and a risk-aware constraint (``selection.ris
 ``worst_member``; ``lcb`` at ``kappa`` 1 and 2), in Table 1's circle (r = 2 m) and two harder
 settings: a circle of r = 1.25 m, and Table 1's robot in a 4 x 4 m room of 10 columns (the rooms
 experiment's room, with Table 1's gradient-contextual constraint and novelty prioritisation).
+``refill_retrain_10`` retrains the model every 10 evaluations instead of the config's cadence.
 
     python experiments/safety.py                       # 10 seeds x 10,000 evaluations
     python experiments/safety.py --budget 1000 --seeds 5 --tag _cpu1000 $SMALL --settings circle_1.25
@@ -39,6 +40,8 @@ VARIANTS = {  # run directory -> overrides beside loop.algorithm=rf_qd
     "worst_member": ["selection.risk=worst_member"],
     "lcb_1": ["selection.risk=lcb", "selection.kappa=1.0"],
     "lcb_2": ["selection.risk=lcb", "selection.kappa=2.0"],
+    # Algorithm 1 retrains after every real evaluation; the configs every 500 (a CPU run's overrides, 50)
+    "refill_retrain_10": ["loop.retrain_every=10"],
 }
 KEYS = ("steps_outside", "resets", "fallbacks", "recovery_steps", "qd_score", "coverage")
 
