@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tests.helpers import TINY
@@ -658,3 +659,24 @@ def test_imagined_disagreement_names_a_run_it_cannot_read(tmp_path):
                           cwd=EXPERIMENTS, capture_output=True, text=True, timeout=300, env=dict(os.environ))
     assert proc.returncode == 1 and "Traceback" not in proc.stderr
     assert f"error: {tmp_path / 'none'}: config file" in proc.stderr
+
+
+def test_border_error_bins_every_executed_candidate_of_real_runs(per_seed_sweep, monkeypatch):
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    from border_error import candidate_rows, error, summary
+    from common import metrics
+
+    runs = per_seed_sweep / "runs" / "table1_t"
+    proc = subprocess.run(
+        [sys.executable, "border_error.py", str(runs), "--budget", "10", "--results", str(per_seed_sweep / "results"), "--tag", "_t"],
+        cwd=EXPERIMENTS, capture_output=True, text=True, timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    table = (per_seed_sweep / "results" / "border_error_t.md").read_text()
+    pairs = [p for log in sorted((runs / "rf_qd").rglob("metrics.csv")) for p in candidate_rows(metrics(log.parent, 10))]
+    assert pairs and f"{len(pairs)} executed candidates" in table  # RF-QD's section
+    assert "### vanilla_qd" not in table  # it executes no imagined candidate
+    s = summary(pairs)
+    assert sum(b["candidates"] for b in s["bins"]) == len(pairs)
+    assert sum(b["ended_outside"] for b in s["bins"]) == sum(r["end_distance"] <= 0 for r, _ in pairs)
+    assert s["median_error"] == pytest.approx(float(np.median([error(r) for r, _ in pairs])))
