@@ -40,6 +40,8 @@ VARIANTS = {  # run directory -> overrides beside loop.algorithm=rf_qd
     "worst_member": ["selection.risk=worst_member"],
     "lcb_1": ["selection.risk=lcb", "selection.kappa=1.0"],
     "lcb_2": ["selection.risk=lcb", "selection.kappa=2.0"],
+    # the tightest: a bound at kappa 2, and the recovery policy where still no candidate passes after the refill
+    "lcb_2_recovery": ["selection.risk=lcb", "selection.kappa=2.0", "selection.fallback=recovery"],
     # Algorithm 1 retrains after every real evaluation; the configs every 500 (a CPU run's overrides, 50)
     "refill_retrain_10": ["loop.retrain_every=10"],
 }
