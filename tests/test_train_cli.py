@@ -28,6 +28,32 @@ def _train(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "rfqd_jax.train", *args], capture_output=True, text=True, timeout=timeout, env=ENV)
 
 
+def _refused(*args: str) -> str:
+    """``train.main(args)`` in this process (an argparse exit included) must exit 2 with one line
+    on stderr and no traceback, before anything runs; returns that line."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            status = main(list(args))
+        except SystemExit as stop:
+            status = stop.code
+    assert status == 2, (status, out.getvalue(), err.getvalue())
+    assert "Traceback" not in out.getvalue() + err.getvalue()
+    assert len(err.getvalue().strip().splitlines()) == 1, err.getvalue()
+    return err.getvalue()
+
+
+def test_the_command_prints_one_line_and_exits_2_without_a_traceback(tmp_path):
+    """The real ``python -m rfqd_jax.train`` (its exit status is main's; nothing else prints):
+    a setting only the runner can check, after JAX has started, is one line and exit 2.
+    The other refusals below call main in process (a subprocess costs a JAX import each)."""
+    proc = _train("--run-dir", str(tmp_path / "run"), "parallel.devices=64", timeout=120)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert "parallel.devices: 64 requested but this process has" in proc.stderr and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert proc.stdout == ""
+
+
 @pytest.mark.parametrize(
     "override,needle",
     [
@@ -39,10 +65,8 @@ def _train(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
     ],
 )
 def test_invalid_config_exits_2_with_one_line(override, needle, tmp_path):
-    proc = _train("--run-dir", str(tmp_path / "run"), override, timeout=120)
-    assert proc.returncode == 2
-    assert needle in proc.stderr and "Traceback" not in proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1
+    assert needle in _refused("--run-dir", str(tmp_path / "run"), override)
+    assert not (tmp_path / "run").exists()
 
 
 @pytest.mark.parametrize(
@@ -54,14 +78,12 @@ def test_invalid_config_exits_2_with_one_line(override, needle, tmp_path):
     ],
 )
 def test_settings_the_runner_checks_exit_2_without_traceback(args, needle, tmp_path):
-    proc = _train("--run-dir", str(tmp_path / "run"), *args, timeout=120)
-    assert proc.returncode == 2
-    assert needle in proc.stderr and "Traceback" not in proc.stderr
+    assert needle in _refused("--run-dir", str(tmp_path / "run"), *args)
+    assert not (tmp_path / "run" / "config.yaml").exists()
 
 
 def test_missing_config_file_is_a_clean_error(tmp_path):
-    proc = _train("--config", str(tmp_path / "nope.yaml"), timeout=120)
-    assert proc.returncode == 2 and "cannot be read" in proc.stderr and "Traceback" not in proc.stderr
+    assert "cannot be read" in _refused("--config", str(tmp_path / "nope.yaml"))
 
 
 def _logged_rows(run_dir) -> int:
@@ -101,8 +123,7 @@ def test_sigkill_and_resume_ends_bit_for_bit_identical(tmp_path):
         np.testing.assert_array_equal(a[key], b[key])
     for name in ("archive.png", "trajectory.png", "curves.png", "config.yaml"):
         assert (run_dir / name).stat().st_size > 0
-    again = _train("--run-dir", str(run_dir), *common, timeout=120)
-    assert again.returncode == 2 and "already holds a run" in again.stderr
+    assert "already holds a run" in _refused("--run-dir", str(run_dir), *common)
 
 
 @pytest.mark.slow
@@ -164,8 +185,7 @@ def test_batched_seeds_write_what_sequential_runs_write(tmp_path):
     assert seed_config["loop"].pop("run_dir") == str(batch / "seed1")
     seq_config["loop"].pop("run_dir")
     assert seed_config == seq_config
-    again = _train("--run-dir", str(batch), "--seeds", "0-1", *common, timeout=120)
-    assert again.returncode == 2 and "already holds a run" in again.stderr
+    assert "already holds a run" in _refused("--run-dir", str(batch), "--seeds", "0-1", *common)
 
 
 @pytest.mark.slow
@@ -235,10 +255,7 @@ def test_batched_damaged_checkpoint_is_refused(tmp_path):
     ],
 )
 def test_invalid_seeds_exit_2_with_one_line(spec, needle, tmp_path):
-    proc = _train("--run-dir", str(tmp_path / "run"), "--seeds", spec, timeout=120)
-    assert proc.returncode == 2
-    assert needle in proc.stderr and "Traceback" not in proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1
+    assert needle in _refused("--run-dir", str(tmp_path / "run"), "--seeds", spec)
     assert not (tmp_path / "run").exists()
 
 
@@ -247,11 +264,8 @@ def test_seeds_contradicting_the_run_to_resume_are_refused(tmp_path):
     single.mkdir()
     batched.mkdir()
     (batched / "seeds.yaml").write_text("seeds: [0, 1]\n")
-    proc = _train("--resume", str(single), "--seeds", "0-1", timeout=120)
-    assert proc.returncode == 2 and "does not hold batched replications" in proc.stderr
-    proc = _train("--resume", str(batched), "--seeds", "0-2", timeout=120)
-    assert proc.returncode == 2 and "holds seeds [0, 1]; resume it without --seeds" in proc.stderr
-    assert "Traceback" not in proc.stderr
+    assert "does not hold batched replications" in _refused("--resume", str(single), "--seeds", "0-1")
+    assert "holds seeds [0, 1]; resume it without --seeds" in _refused("--resume", str(batched), "--seeds", "0-2")
 
 
 # --------------------------------------------------------------------------- console, in process
