@@ -13,7 +13,7 @@ from rfqd_jax.algorithms.runner import Runner
 from rfqd_jax.algorithms.variants import ALGORITHMS
 from rfqd_jax.config import LoopConfig, load_config
 from rfqd_jax.algorithms.run_state import seed_step_keys
-from tests.helpers import PINNED_ROOM, compile_count, count_compiles, upend
+from tests.helpers import PINNED_ROOM, TINY, compile_count, count_compiles, upend
 
 SMALL = [
     "model.hidden_sizes=[32, 32]",
@@ -25,6 +25,11 @@ SMALL = [
     "imagination.max_generations=8",
     "imagination.candidate_capacity=32",
 ]
+"""A larger model than :data:`~tests.helpers.TINY`, for the tests whose claim needs a model that
+imagines well: RF-QD safer than the baselines, an RF-QD candidate walking into a column (with
+TINY's none does in 40 evaluations). The others run :data:`TINY` (whose programs the
+checkpoint, CLI and replication tests compile into the persistent cache too), setting the
+loop's schedule (random initialisation, retraining) themselves."""
 
 class One:
     """A runner of one seed whose ``step`` returns that seed's row (``seed`` left out)."""
@@ -39,8 +44,8 @@ class One:
         return getattr(self.runner, name)
 
 
-def _runner(algorithm: str, *extra: str) -> One:
-    return One(Runner(load_config(overrides=SMALL + [f"loop.algorithm={algorithm}", *extra])))
+def _runner(algorithm: str, *extra: str, base: list[str] = TINY) -> One:
+    return One(Runner(load_config(overrides=base + [f"loop.algorithm={algorithm}", *extra])))
 
 
 def _counter(runner: One, name: str) -> int:
@@ -224,7 +229,7 @@ def test_rf_qd_recovers_during_the_random_initialisation():
     assert {r["mode"] for r in rows["da_qd"]} == {"random"}
     modes = [r["mode"] for r in rows["rf_qd"]]
     assert "recovery" in modes and "random" in modes and set(modes) == {"random", "recovery"}
-    beta = load_config(overrides=SMALL).arena.beta
+    beta = load_config(overrides=TINY).arena.beta
     for before, row in zip(rows["rf_qd"], rows["rf_qd"][1:]):
         unsafe = (before["end_distance"] <= beta or before["collided"]) and not before["reset"]
         assert (row["mode"] == "recovery") == (unsafe and before["num_filled"] > 0), (before, row)
@@ -238,7 +243,7 @@ def test_rf_qd_is_safer_than_the_baselines_in_a_small_circle():
     extra = ["loop.budget=160", "loop.random_init=40", "loop.retrain_every=40", "arena.radius=0.8", "arena.reset_margin=0.3"]
     final = {alg: None for alg in ("rf_qd", "da_qd", "vanilla_qd")}
     for alg in final:
-        runner = _runner(alg, *extra)
+        runner = _runner(alg, *extra, base=SMALL)
         while not runner.done:
             row = runner.step()
         final[alg] = row
@@ -274,7 +279,7 @@ def test_rf_qd_recovers_after_a_collision():
     """
     runner = _runner(
         "rf_qd", "arena.kind=room", "arena.columns=[[0.45, 0.0]]", "loop.budget=40", "loop.random_init=30",
-        "loop.retrain_every=10", "selection.escape_contact=false",
+        "loop.retrain_every=10", "selection.escape_contact=false", base=SMALL,
     )
     rows = [runner.step() for _ in range(40)]
     pairs = [(a, b) for a, b in zip(rows, rows[1:]) if a["num_filled"] > 0]
@@ -332,8 +337,6 @@ def test_non_finite_behaviours_in_a_row_leave_the_robot_and_the_safety_counters_
     """Two diverged behaviours (physics steps so coarse that every gait blows up) are both logged
     invalid and counted as discarded; neither moves the robot, counts as a step outside, resets
     it nor enters the archive or the replay buffer."""
-    from tests.helpers import TINY
-
     unstable = ["world.sim_dt=0.1", "world.ctrl_dt=0.1", "world.solver_iterations=1", "world.ls_iterations=1"]
     runner = One(Runner(load_config(overrides=TINY + unstable + ["arena.radius=0.4", "loop.algorithm=vanilla_qd", f"world.backend={backend}"])))
     start = np.asarray(runner.world.poses())
