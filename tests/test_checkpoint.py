@@ -224,14 +224,22 @@ def test_batched_restore_continues_exactly(tmp_path: Path):
     np.testing.assert_array_equal(np.asarray(fresh.world.poses()), np.asarray(runner.world.poses()))
 
 
-MJX = ["world.backend=mjx", "loop.algorithm=vanilla_qd", "loop.random_init=3", "arena.radius=0.4"]
+MJX = ["world.backend=mjx", "arena.kind=room", "arena.num_columns=1", "loop.algorithm=vanilla_qd", "loop.random_init=2"]
+"""The MJX runner of tests/algorithms/test_seeds.py (:data:`TINY`, seeds 0 and 1, a room with
+one seeded column each): the same programs, which MJX takes long to compile on CPU, so that
+one of the two tests loads them from the persistent cache."""
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("batched", [False, True], ids=["one seed", "two seeds"])
-def test_an_mjx_run_restores_and_continues_exactly(tmp_path: Path, batched: bool):
-    """The MJX data, size-zero leaves included (orbax saves none), round-trips through a checkpoint."""
-    make = (lambda: _batched(*MJX)) if batched else (lambda: _runner(*MJX))
+def test_an_mjx_run_restores_and_continues_exactly(tmp_path: Path):
+    """The MJX data, size-zero leaves included (orbax saves none), round-trips through a checkpoint.
+
+    Two seeds, so that the per-seed MJX data and scenes are stacked; what a single run's
+    checkpoint adds is the same on either backend (:func:`test_restore_continues_exactly`).
+    """
+    def make() -> Runner:
+        return Runner(load_config(overrides=TINY + MJX), [0, 1])
+
     runner = make()
     for _ in range(4):
         runner.step()
