@@ -28,6 +28,16 @@ def _train(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "rfqd_jax.train", *args], capture_output=True, text=True, timeout=timeout, env=ENV)
 
 
+def _train_here(*args: str) -> subprocess.CompletedProcess:
+    """``train ARGS`` as :func:`_train` reports it, run in this process: no JAX import, and the
+    programs this test process compiled already are not traced again. For the runs a test
+    compares with or starts from; the runs killed, signalled or resumed stay subprocesses."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        status = main(list(args))
+    return subprocess.CompletedProcess(["train", *args], status, out.getvalue(), err.getvalue())
+
+
 def _refused(*args: str) -> str:
     """``train.main(args)`` in this process (an argparse exit included) must exit 2 with one line
     on stderr and no traceback, before anything runs; returns that line."""
@@ -105,28 +115,6 @@ def _kill_when(args: list[str], ready) -> None:
 
 
 @pytest.mark.slow
-def test_sigkill_and_resume_ends_bit_for_bit_identical(tmp_path):
-    """Killed before its first periodic checkpoint, resumed, killed after one, resumed: as never killed."""
-    common = TINY + ["loop.budget=30", "loop.checkpoint_every=15", "loop.keep_checkpoints=2"]
-    ref = _train("--run-dir", str(tmp_path / "ref"), *common)
-    assert ref.returncode == 0, ref.stderr[-2000:]
-    run_dir = tmp_path / "killed"
-    _kill_when(["--run-dir", str(run_dir), *common], lambda: _logged_rows(run_dir) >= 1)
-    assert committed_steps(run_dir) == [0]  # only the one written before the first evaluation
-    _kill_when(["--resume", str(run_dir)], lambda: max(committed_steps(run_dir)) >= 15)
-    resumed = _train("--resume", str(run_dir))
-    assert resumed.returncode == 0, resumed.stderr[-2000:]
-    assert "resuming" in resumed.stdout
-    assert (run_dir / "metrics.csv").read_text() == (tmp_path / "ref" / "metrics.csv").read_text()
-    a, b = np.load(run_dir / "archive.npz"), np.load(tmp_path / "ref" / "archive.npz")
-    for key in a.files:
-        np.testing.assert_array_equal(a[key], b[key])
-    for name in ("archive.png", "trajectory.png", "curves.png", "config.yaml"):
-        assert (run_dir / name).stat().st_size > 0
-    assert "already holds a run" in _refused("--run-dir", str(run_dir), *common)
-
-
-@pytest.mark.slow
 def test_quickstart_default_config_runs_end_to_end(tmp_path):
     proc = _train("--run-dir", str(tmp_path / "qs"), timeout=1200)
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -170,7 +158,7 @@ def test_batched_seeds_write_what_sequential_runs_write(tmp_path):
     common = TINY + ["loop.algorithm=vanilla_qd", "loop.budget=14", "arena.radius=0.4", "loop.random_init=4"]
     batched = _train("--run-dir", str(tmp_path / "batch"), "--seeds", "0-1", *common)
     assert batched.returncode == 0, batched.stderr[-2000:]
-    sequential = _train("--run-dir", str(tmp_path / "seq1"), "seed=1", *common)
+    sequential = _train_here("--run-dir", str(tmp_path / "seq1"), "seed=1", *common)
     assert sequential.returncode == 0, sequential.stderr[-2000:]
     batch, seq = tmp_path / "batch", tmp_path / "seq1"
     assert yaml.safe_load((batch / "seeds.yaml").read_text()) == {"seeds": [0, 1]}
@@ -193,7 +181,7 @@ def test_batched_resume_continues_bit_for_bit(tmp_path):
     """A batched RF-QD run cut at evaluation 13 and resumed ends as the uninterrupted one."""
     common = ["--seeds", "0,2", *TINY, "arena.radius=0.4", "loop.budget=20", "loop.checkpoint_every=5", "loop.keep_checkpoints=10"]
     ref, cut = tmp_path / "ref", tmp_path / "cut"
-    proc = _train("--run-dir", str(ref), *common)
+    proc = _train_here("--run-dir", str(ref), *common)
     assert proc.returncode == 0, proc.stderr[-2000:]
     shutil.copytree(ref, cut)  # a second run would be the same run (runs are reproducible): a copy stands for it
     # what a kill during evaluation 14 leaves: checkpoints up to 10, rows up to 13, no results
@@ -204,7 +192,7 @@ def test_batched_resume_continues_bit_for_bit(tmp_path):
         log.write_text("".join(log.read_text().splitlines(keepends=True)[:14]))
         for name in ("archive.npz", "archive.png", "trajectory.png", "curves.png"):
             (cut / f"seed{seed}" / name).unlink()
-    resumed = _train("--resume", str(cut))
+    resumed = _train_here("--resume", str(cut))  # nothing was killed: resumed in this process (killed runs resume in new ones)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert "resuming" in resumed.stdout and "at evaluation 10 (2 seeds)" in resumed.stdout
     for seed in (0, 2):
@@ -218,7 +206,7 @@ def test_batched_resume_continues_bit_for_bit(tmp_path):
 
 def test_batched_damaged_checkpoint_is_refused(tmp_path):
     run_dir = tmp_path / "run"
-    proc = _train("--run-dir", str(run_dir), "--seeds", "0-1", *TINY, "loop.algorithm=vanilla_qd", "loop.budget=3")
+    proc = _train_here("--run-dir", str(run_dir), "--seeds", "0-1", *TINY, "loop.algorithm=vanilla_qd", "loop.budget=3")
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert sorted(committed_steps(run_dir)) == [0, 3]
     logs = {seed: (run_dir / f"seed{seed}" / "metrics.csv").read_bytes() for seed in (0, 1)}
@@ -236,7 +224,7 @@ def test_batched_damaged_checkpoint_is_refused(tmp_path):
     advice = f"to start the run over from its config.yaml, move {run_dir / 'checkpoints'} aside and --resume {run_dir} again"
     assert advice in resumed.stderr
     (run_dir / "checkpoints").rename(run_dir / "checkpoints.damaged")  # as the line says
-    again = _train("--resume", str(run_dir), timeout=300)
+    again = _train_here("--resume", str(run_dir))
     assert again.returncode == 0, again.stderr[-2000:]
     assert "holds no checkpoint yet" in again.stdout
     for seed in (0, 1):  # both seeds run again from evaluation 0, as before
@@ -492,7 +480,9 @@ def test_a_run_killed_at_any_moment_resumes_to_the_uninterrupted_runs_bytes(reli
     """SIGKILLs at moments drawn from a fixed seed: before checkpoint 0 (only the settings written),
     between checkpoint 0's commit and its digests, the same at a periodic checkpoint, after a
     row past the newest checkpoint, and once from outside mid-evaluation; resumed after each,
-    the run ends with the uninterrupted run's metrics.csv and archive.npz, byte for byte."""
+    the run ends with the uninterrupted run's metrics.csv and archive.npz, byte for byte, and
+    its plots and config. (The kills from outside before the first periodic checkpoint and
+    after one, of the test this one grew from, are the moments drawn here.)"""
     import random
 
     from tests.helpers import RELIABILITY_RUN
@@ -513,7 +503,10 @@ def test_a_run_killed_at_any_moment_resumes_to_the_uninterrupted_runs_bytes(reli
     _kill_when(["--resume", str(run_dir)], lambda: _logged_rows(run_dir) >= outside)
     resumed = _train("--resume", str(run_dir))
     assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert f"resuming {run_dir} at evaluation" in resumed.stdout
     assert (run_dir / "metrics.csv").read_bytes() == (reliability_run / "metrics.csv").read_bytes()
+    for name in ("archive.png", "trajectory.png", "curves.png", "config.yaml"):
+        assert (run_dir / name).stat().st_size > 0
     _same_archives(run_dir, reliability_run)
     assert (run_dir / "archive.npz").read_bytes() == (reliability_run / "archive.npz").read_bytes()
 
