@@ -5,8 +5,9 @@ vmapped MJX (subprocesses inherit it). Every compiled program goes to the persis
 however quick to compile, so the suite's many processes (xdist workers, CLI and experiment
 subprocesses) compile each program once. Tests are handed to the workers one by one (the
 tests of a module that use its module fixtures as one group, so that the fixture is built once;
-the module's other tests go where a worker is free), the slow ones first, so that the two
-workers of a CI machine finish together.
+the module's other tests go where a worker is free; the tests of any module that start from
+:func:`reliability_run` as one group too, so that one worker runs it), the slow ones first, so
+that the two workers of a CI machine finish together.
 """
 
 import importlib
@@ -27,10 +28,12 @@ def _uses_a_module_fixture(item: pytest.Item) -> bool:
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Tests sharing a module fixture in one xdist group; slow tests first (a stable sort)."""
+    """Tests sharing a module fixture, or :func:`reliability_run`, in one xdist group; slow tests first (a stable sort)."""
     for item in items:
         if _uses_a_module_fixture(item):
             item.add_marker(pytest.mark.xdist_group(item.module.__name__))
+        if "reliability_run" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.xdist_group("reliability_run"))
     items.sort(key=lambda item: item.get_closest_marker("slow") is None)
 
 
