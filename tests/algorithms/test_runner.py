@@ -336,14 +336,19 @@ def test_a_robot_on_its_back_is_reset_after_falling_in_a_row(algorithm: str):
 def test_non_finite_behaviours_in_a_row_leave_the_robot_and_the_safety_counters_as_they_were(backend: str):
     """Two diverged behaviours (physics steps so coarse that every gait blows up) are both logged
     invalid and counted as discarded; neither moves the robot, counts as a step outside, resets
-    it nor enters the archive or the replay buffer."""
+    it nor enters the archive or the replay buffer. Two seeds in a circle: the world of
+    tests/world/test_world.py's MJX check (two robots of one scene, the same physics), whose
+    program MJX takes long to compile on CPU."""
     unstable = ["world.sim_dt=0.1", "world.ctrl_dt=0.1", "world.solver_iterations=1", "world.ls_iterations=1"]
-    runner = One(Runner(load_config(overrides=TINY + unstable + ["arena.radius=0.4", "loop.algorithm=vanilla_qd", f"world.backend={backend}"])))
+    config = load_config(overrides=TINY + unstable + ["arena.radius=0.4", "loop.algorithm=vanilla_qd", f"world.backend={backend}"])
+    runner = Runner(config, [0, 1])
     start = np.asarray(runner.world.poses())
-    rows = [runner.step() for _ in range(2)]
-    assert [r["valid"] for r in rows] == [False, False]
-    assert [r["discarded_nan"] for r in rows] == [1, 2]
-    assert all(np.isnan([r["x"], r["y"], r["end_distance"]]).all() for r in rows)
-    assert [(r["steps_outside"], r["resets"], r["reset"], r["falls"], r["num_filled"]) for r in rows] == [(0, 0, False, 0, 0)] * 2
+    steps = [runner.step() for _ in range(2)]
+    for seed in (0, 1):
+        rows = [step[seed] for step in steps]
+        assert [r["valid"] for r in rows] == [False, False]
+        assert [r["discarded_nan"] for r in rows] == [1, 2]
+        assert all(np.isnan([r["x"], r["y"], r["end_distance"]]).all() for r in rows)
+        assert [(r["steps_outside"], r["resets"], r["reset"], r["falls"], r["num_filled"]) for r in rows] == [(0, 0, False, 0, 0)] * 2
     np.testing.assert_array_equal(np.asarray(runner.world.poses()), start)
-    assert int(runner.state.buffer.count[0]) == 0 and int(runner.state.buffer.num_rejected[0]) > 0
+    assert np.asarray(runner.state.buffer.count).tolist() == [0, 0] and (np.asarray(runner.state.buffer.num_rejected) > 0).all()
