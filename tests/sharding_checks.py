@@ -17,6 +17,7 @@ import numpy as np
 
 from rfqd_jax.algorithms.imagined_qd import ImaginationSetup, imagined_repertoire, predict
 from rfqd_jax.algorithms import seed_step
+from rfqd_jax.algorithms.rows import PREDICTED
 from rfqd_jax.algorithms.runner import Runner
 from rfqd_jax.seed_axis import take_seed
 from rfqd_jax.config import Config, ConfigError, load_config
@@ -24,7 +25,11 @@ from rfqd_jax.sharding import AXIS, first_device, leading_sharding, make_mesh, m
 from tests.helpers import SMALL_CIRCLE, TINY, assert_row_matches, compilations, compile_count
 
 SEEDS = [0, 1, 2, 3]
-MODEL_FIELDS = {"disagreement": {"rel_tol": 3e-2}, "candidates": {"abs_tol": 1}, "passing_candidates": {"abs_tol": 1}}
+MODEL_FIELDS = {
+    "disagreement": {"rel_tol": 3e-2}, "candidates": {"abs_tol": 1}, "passing_candidates": {"abs_tol": 1},
+    # the executed candidate's predicted end (m), from weights that round apart (check_batched_rf_qd; measured 1.0e-3 m)
+    **{name: {"abs_tol": 1e-2} for name in PREDICTED},
+}
 """Row fields that come from the model, with their tolerance for :func:`math.isclose` (see :func:`check_batched_rf_qd`)."""
 
 def _config(*extra: str) -> Config:
@@ -133,9 +138,11 @@ def check_batched_rf_qd() -> None:
     the candidates a refill leaves in the buffer, and those of them that pass the constraint,
     give or take one (an imagined gait at the edge of a cell or of the constraint goes in or
     not by that rounding: seed 2 at evaluation 14 had 1 passing candidate on 4 devices and 2
-    on one, every decision still the same); everything else exactly.
+    on one, every decision still the same); everything else exactly. The fallback is taken at
+    once (``selection.refill_on_fallback=false``): with the refill, that one candidate more or
+    less decides whether seed 2 refills at evaluation 14, and the runs part there.
     """
-    extra = ("arena.beta=0.1", "loop.retrain_every=3")
+    extra = ("arena.beta=0.1", "loop.retrain_every=3", "selection.refill_on_fallback=false")
     _, expected = _batched(1, 18, *extra)
     runner, rows = _batched(4, 12, *extra)
     counters = lambda: (int(np.sum(jax.device_get(runner.state.counters.refills))), int(jax.device_get(runner.state.counters.retrains)[0]))  # noqa: E731
