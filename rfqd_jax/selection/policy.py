@@ -116,7 +116,7 @@ def select(robot_pose: Array, candidates: CandidateView, arena: Arena, params: S
         robot_pose: (3,) current world pose (x, y, yaw); meant to be inside the safe region.
         candidates: the buffer, C slots.
         arena: the safe region.
-        params: constraint, weights and beta.
+        params: constraint, weights, beta and the risk measure.
     """
     end_pose = compose_pose(robot_pose, candidates.local_end_pose)
     s, s_next = robot_pose[:2], end_pose[:, :2]
