@@ -120,7 +120,7 @@ class Runner:
         state = self.state
         if self.mesh is not None and self._seed_mesh is None:  # a single run's imagination batch split over devices
             keys, state, needed = replicate((keys, state, needed), self.mesh)
-        state, _ = seed_refill(keys, state, needed, self.setup, np.bool_(fallback), self._seed_mesh)
+        state = seed_refill(keys, state, needed, self.setup, np.bool_(fallback), self._seed_mesh)
         self.state = self.place(state)
 
     def _choose(self, keys: tuple[PRNGKey, ...], poses: Array) -> Choice:

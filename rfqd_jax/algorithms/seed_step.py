@@ -37,7 +37,7 @@ seed_plan = jax.jit(jax.vmap(plan, in_axes=(0, 0, 0, None, None)), static_argnam
 @partial(jax.jit, static_argnames=("setup", "mesh"))
 def seed_refill(
     keys: PRNGKey, state: RunState, needed: Array, setup: StepSetup, fallback: Array, mesh: Mesh | None = None
-) -> tuple[RunState, Array]:
+) -> RunState:
     """:func:`refill` for S runs with (S,) keys and ``needed``; the runs not in need keep their state.
 
     ``fallback`` (): whether these are the second-chance refills of :func:`refill`.
@@ -49,10 +49,10 @@ def seed_refill(
     seed axis is split over, if it is.
     """
 
-    def one(key: PRNGKey, run: RunState, need: Array) -> tuple[RunState, Array]:
+    def one(key: PRNGKey, run: RunState, need: Array) -> RunState:
         if setup.seed_mapping == "vmap":
             return refill(key, run, need, setup, fallback)
-        return jax.lax.cond(need, lambda r: refill(key, r, need, setup, fallback), lambda r: (r, jnp.zeros((), bool)), run)
+        return jax.lax.cond(need, lambda r: refill(key, r, need, setup, fallback), lambda r: r, run)
 
     return map_seeds(one, (keys, state, needed), setup.seed_mapping, mesh)
 

@@ -130,8 +130,8 @@ def plan(state: RunState, pose: Array, arena: arenas.Arena, initialising: Array,
     return Plan(recovering=danger & ~escaping, escaping=escaping, needs_refill=chosen.uses_model & ~initialising & ~danger & empty)
 
 
-def refill(key: PRNGKey, state: RunState, needed: Array, setup: StepSetup, fallback: Array) -> tuple[RunState, Array]:
-    """QD in imagination if ``needed`` (); the run's state with the new candidates, and () whether it took them.
+def refill(key: PRNGKey, state: RunState, needed: Array, setup: StepSetup, fallback: Array) -> RunState:
+    """QD in imagination if ``needed`` (); the run's state with the new candidates.
 
     ``fallback`` (): a second-chance refill of a buffer with no passing candidate
     (``selection.refill_on_fallback``): the new buffer is taken only if imagination found a
@@ -145,7 +145,7 @@ def refill(key: PRNGKey, state: RunState, needed: Array, setup: StepSetup, fallb
     counters = state.counters.add(
         refills=needed, imagined_generations=jnp.where(needed, generations, 0), fallback_refills=needed & fallback
     )
-    return state.replace(candidates=tree_where(took, new, state.candidates), counters=counters), took
+    return state.replace(candidates=tree_where(took, new, state.candidates), counters=counters)
 
 
 def choose(

@@ -56,12 +56,11 @@ def judged(f: Callable[[Array], Array], member_xy: Array, member_var: Array, ris
     """
     if risk.measure not in (WORST_MEMBER, LCB):
         raise ValueError(f"selection.risk: {risk.measure!r} is judged at the mean position, not over members")
-    each = jax.vmap(jax.vmap(f))
-    values = each(member_xy)  # (C, E)
     if risk.measure == WORST_MEMBER:
-        return jnp.min(values, axis=1)
+        return jnp.min(jax.vmap(jax.vmap(f))(member_xy), axis=1)
+    values, grads = jax.vmap(jax.vmap(jax.value_and_grad(f)))(member_xy)  # (C, E), (C, E, 2)
     # a margin's gradient is undefined where it is degenerate (a member predicted not to move)
-    grads = jnp.nan_to_num(jax.vmap(jax.vmap(jax.grad(f)))(member_xy), nan=0.0, posinf=0.0, neginf=0.0)
+    grads = jnp.nan_to_num(grads, nan=0.0, posinf=0.0, neginf=0.0)
     aleatoric = jnp.mean(jnp.sum(grads**2, axis=-1) * member_var, axis=1)
     return jnp.mean(values, axis=1) - risk.kappa * jnp.sqrt(jnp.var(values, axis=1) + aleatoric)
 

@@ -138,3 +138,9 @@ def test_kappa_is_traced_and_the_risk_static():
 def test_judged_refuses_the_mean():
     with pytest.raises(ValueError, match="mean"):
         judged(lambda p: p[0], jnp.zeros((1, 1, 2)), jnp.zeros((1, 1)), RiskParams("mean", jnp.float32(1.0)))
+
+
+def test_the_risk_names_are_the_configs():
+    import typing
+
+    assert RISKS == typing.get_args(typing.get_type_hints(SelectionConfig)["risk"])
