@@ -38,12 +38,19 @@ from then on every recovery move collides (experiments/RESULTS.md, rooms at 1,00
 
 def assert_row_matches(row: dict, expected: dict, tolerances: dict[str, dict[str, float]], where: tuple) -> None:
     """Every field of the logged ``row`` equals ``expected``'s, except those in ``tolerances``
-    (field -> :func:`math.isclose` keyword arguments: the model's outputs); ``where`` names the row."""
+    (field -> :func:`math.isclose` keyword arguments: the model's outputs); ``where`` names the row.
+    NaN equals NaN (an empty field stored as NaN, or a diverged behaviour's pose, logged the same)."""
     for key, value in expected.items():
+        if _both_nan(row[key], value):
+            continue
         if key in tolerances and value is not None and row[key] is not None:  # an empty field must stay empty
             assert math.isclose(row[key], value, **tolerances[key]), (*where, key, row[key], value)
         else:
             assert row[key] == value, (*where, key, row[key], value)
+
+
+def _both_nan(a: object, b: object) -> bool:
+    return isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b)
 
 
 _COMPILES = {"count": 0}

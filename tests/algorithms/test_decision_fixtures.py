@@ -19,9 +19,11 @@ What must be equal, and why:
   bit: an end-pose tolerance would only hide a change of the world. Only the model's own
   output, the logged ``disagreement``, may differ, by :data:`MODEL_FIELDS` (the tolerance of
   ``tests/algorithms/test_seeds.py``: a model's arithmetic may round differently in the last
-  bit on another machine or mapping, and Adam's normalised steps carry it up). Measured on the recording machine: a second
+  bit on another mapping, and Adam's normalised steps carry it up). Measured on the recording machine: a second
   recording in another process reproduces every column, ``disagreement`` included, with a
-  largest deviation of exactly 0.
+  largest deviation of exactly 0. Another CPU generation rounds the trained model otherwise and
+  decides otherwise after a few trainings: a model-based run must equal one recorded CPU's set
+  entirely (:mod:`tests.fixtures.cpus`; the main set or one of ``tests/fixtures/cpus/``).
 * A seed inside the batch of S = 4 takes the decisions it takes alone. The stored batch holds
   :data:`~tests.fixtures.record_decisions.BATCH_EVALUATIONS` = 58 evaluations per seed (it was
   recorded with a trainer whose vmapped epochs rounded with the batch size, so later decisions
@@ -59,6 +61,7 @@ from tests.fixtures.record_decisions import (
     to_arrays,
     to_rows,
 )
+from tests.fixtures.cpus import assert_equals_one, sets
 from tests.helpers import assert_row_matches
 
 MODEL_BASED = ("da_qd", "naive_da_qd", "rf_qd")
@@ -72,6 +75,19 @@ def _tolerances(algorithm: str) -> dict[str, dict[str, float]]:
 
 def _stored(algorithm: str) -> dict[str, dict[str, np.ndarray]]:
     return load(DEFAULT_DIR / f"{algorithm}.npz")
+
+
+def _stored_sets(algorithm: str) -> dict[str, dict[str, dict[str, np.ndarray]]]:
+    """The main fixture of ``algorithm`` and every other CPU's (:mod:`tests.fixtures.cpus`), by set name."""
+    return {name: load(path) for name, path in sets(DEFAULT_DIR / f"{algorithm}.npz", f"decisions/{algorithm}.npz").items()}
+
+
+def _assert_same_as_one_set(algorithm: str, run: str, got: dict[str, np.ndarray], tolerances: dict[str, Any], where: tuple) -> None:
+    """``got`` equals the stored ``run`` of one recorded set of ``algorithm`` (Vanilla-QD has the main set only)."""
+    stored = _stored_sets(algorithm)
+    assert_equals_one({
+        name: (lambda s=s, name=name: _assert_same_run(got, s[run], tolerances, (*where, name))) for name, s in stored.items()
+    })
 
 
 def _seed(batch: dict[str, np.ndarray], seed: int) -> dict[str, np.ndarray]:
@@ -107,21 +123,20 @@ def test_the_fixtures_hold_every_algorithm_and_branch_and_agree_where_stated():
     baselines, RF-QD's recovery and fallbacks, refills and retrainings); seed 1 of the batch
     equals seed 1 alone."""
     for algorithm in ALGORITHMS:
-        stored = _stored(algorithm)
-        alone, batch = stored["alone"], stored["batch"]
-        assert alone["mode"].shape == (EVALUATIONS,) and alone["genotype"].shape == (EVALUATIONS, 36)
-        assert batch["mode"].shape == (len(BATCH_SEEDS), BATCH_EVALUATIONS)
-        assert alone["evaluation"].tolist() == list(range(1, EVALUATIONS + 1))
-        inside = _seed(batch, SEED)
-        _assert_same_run(inside, alone, _tolerances(algorithm), (algorithm, "fixtures"), BATCH_EVALUATIONS)
-        assert (alone["cell"] >= 0).tolist() == (alone["status"] != "not_added").tolist()
+        for name, stored in _stored_sets(algorithm).items():
+            alone, batch = stored["alone"], stored["batch"]
+            assert alone["mode"].shape == (EVALUATIONS,) and alone["genotype"].shape == (EVALUATIONS, 36)
+            assert batch["mode"].shape == (len(BATCH_SEEDS), BATCH_EVALUATIONS)
+            assert alone["evaluation"].tolist() == list(range(1, EVALUATIONS + 1))
+            inside = _seed(batch, SEED)
+            _assert_same_run(inside, alone, _tolerances(algorithm), (algorithm, name, "fixtures"), BATCH_EVALUATIONS)
+            assert (alone["cell"] >= 0).tolist() == (alone["status"] != "not_added").tolist()
+            assert alone["retrains"][-1] == (8 if algorithm in MODEL_BASED else 0)
     assert _stored("vanilla_qd")["alone"]["resets"][-1] > 0
     assert _stored("da_qd")["alone"]["resets"][-1] > 0 and _stored("naive_da_qd")["alone"]["resets"][-1] == 0
     rf = _stored("rf_qd")["alone"]
     assert set(rf["mode"].tolist()) == {"random", "recovery", "candidate"}
     assert rf["fallbacks"][-1] > 0 and rf["refills"][-1] > 0
-    for algorithm in MODEL_BASED:
-        assert _stored(algorithm)["alone"]["retrains"][-1] == 8
     for algorithm in ROOM_ALGORITHMS:
         room = _stored(algorithm)["room"]
         assert room["mode"].shape == (ROOM_EVALUATIONS,)
@@ -136,13 +151,13 @@ def test_vanilla_qd_rows_equal_the_fixture_bit_for_bit():
 
 @pytest.mark.parametrize("algorithm", MODEL_BASED)
 def test_model_based_runs_take_the_recorded_decisions(algorithm):
-    _assert_same_run(record_alone(algorithm), _stored(algorithm)["alone"], MODEL_FIELDS, (algorithm, "alone"))
+    _assert_same_as_one_set(algorithm, "alone", record_alone(algorithm), MODEL_FIELDS, (algorithm, "alone"))
 
 
 @pytest.mark.parametrize("algorithm", ROOM_ALGORITHMS)
 def test_runs_in_a_room_take_the_recorded_decisions(algorithm):
     """Collisions, invalid behaviours, escapes and resets on collision (Vanilla-QD's bit for bit)."""
-    _assert_same_run(record_room(algorithm), _stored(algorithm)["room"], _tolerances(algorithm), (algorithm, "room"))
+    _assert_same_as_one_set(algorithm, "room", record_room(algorithm), _tolerances(algorithm), (algorithm, "room"))
 
 
 @pytest.mark.slow
@@ -150,11 +165,15 @@ def test_runs_in_a_room_take_the_recorded_decisions(algorithm):
 def test_a_seed_inside_a_batch_of_four_takes_the_decisions_it_takes_alone(algorithm):
     """Seed 1 among seeds 0-3 decides as the fixture of seed 1 alone, and every seed of the
     batch as the batch's fixture (recorded: each as its run alone)."""
-    batch, stored = record_batch(algorithm), _stored(algorithm)
-    tolerances = _tolerances(algorithm)
-    _assert_same_run(_seed(batch, SEED), stored["alone"], tolerances, (algorithm, "inside", SEED), BATCH_EVALUATIONS)
-    for seed in BATCH_SEEDS:
-        _assert_same_run(_seed(batch, seed), _seed(stored["batch"], seed), tolerances, (algorithm, "batch", seed))
+    batch, tolerances = record_batch(algorithm), _tolerances(algorithm)
+    stored = _stored_sets(algorithm)
+
+    def same_as(s: dict[str, dict[str, np.ndarray]], name: str) -> None:
+        _assert_same_run(_seed(batch, SEED), s["alone"], tolerances, (algorithm, name, "inside", SEED), BATCH_EVALUATIONS)
+        for seed in BATCH_SEEDS:
+            _assert_same_run(_seed(batch, seed), _seed(s["batch"], seed), tolerances, (algorithm, name, "batch", seed))
+
+    assert_equals_one({name: (lambda s=s, name=name: same_as(s, name)) for name, s in stored.items()})
 
 
 @pytest.mark.slow
@@ -165,4 +184,4 @@ def test_rf_qd_seed_inside_a_batch_of_four_decides_as_alone_over_the_whole_run()
     cfg = config("rf_qd")
     inside = run_batch(cfg, BATCH_SEEDS, EVALUATIONS)[BATCH_SEEDS.index(SEED)]
     got = to_arrays(replace(cfg, seed=SEED), inside, keep_genotypes=True)
-    _assert_same_run(got, _stored("rf_qd")["alone"], MODEL_FIELDS, ("rf_qd", "inside, whole run", SEED))
+    _assert_same_as_one_set("rf_qd", "alone", got, MODEL_FIELDS, ("rf_qd", "inside, whole run", SEED))
