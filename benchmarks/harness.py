@@ -25,10 +25,10 @@ SMALL_RF_QD = [
 """RF-QD with a small model, short refills and frequent retrains: the replication benchmarks' config."""
 
 
-def run_case(cmd: list[str], timeout: float, label: dict[str, Any]) -> dict[str, Any]:
-    """Run ``cmd`` (a script printing one JSON line) with a timeout; a failure becomes ``label`` + ``error``."""
+def run_case(cmd: list[str], timeout: float, label: dict[str, Any], env: dict[str, str] | None = None) -> dict[str, Any]:
+    """Run ``cmd`` (a script printing one JSON line; ``env``: its environment) with a timeout; a failure becomes ``label`` + ``error``."""
     try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
     except subprocess.TimeoutExpired:
         return {**label, "error": f"timeout after {timeout} s"}
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
