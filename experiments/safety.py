@@ -5,13 +5,15 @@ default refill, and with the refill and a risk-aware constraint (``selection.ris
 ``worst_member``; ``lcb`` at ``kappa`` 1 and 2), in Table 1's circle (r = 2 m) and two harder
 settings: a circle of r = 1.25 m, and Table 1's robot in a 4 x 4 m room of 10 columns (the rooms
 experiment's room, with Table 1's gradient-contextual constraint and novelty prioritisation).
-``refill_retrain_10`` retrains the model every 10 evaluations instead of the config's cadence.
+``refill_retrain_10`` and ``refill_retrain_1`` retrain the model every 10 evaluations and after
+every one (Algorithm 1's cadence) instead of the config's.
 
     python experiments/safety.py                       # 10 seeds x 10,000 evaluations
     python experiments/safety.py --budget 1000 --seeds 5 --tag _cpu1000 $SMALL --settings circle_1.25
 
-Writes ``results/safety{tag}.csv`` (per seed) and ``results/safety{tag}.md``: steps outside,
-resets, the steps outside of candidates that had passed the constraint, fallbacks, recovery
+Writes ``results/safety{tag}.csv`` (per seed) and ``results/safety{tag}.md`` (with ``--settings``
+short of all three, ``safety_<settings>{tag}``): steps outside,
+collisions (the room's columns), resets, the steps outside of candidates that had passed the constraint, fallbacks, recovery
 steps, QD-score and coverage, and the QD-score against the refill variant's in the same setting.
 """
 
@@ -44,8 +46,9 @@ VARIANTS = {  # run directory -> overrides beside loop.algorithm=rf_qd
     "lcb_2_recovery": ["selection.risk=lcb", "selection.kappa=2.0", "selection.fallback=recovery"],
     # Algorithm 1 retrains after every real evaluation; the configs every 500 (a CPU run's overrides, 50)
     "refill_retrain_10": ["loop.retrain_every=10"],
+    "refill_retrain_1": ["loop.retrain_every=1"],
 }
-KEYS = ("steps_outside", "resets", "fallbacks", "recovery_steps", "qd_score", "coverage")
+KEYS = ("steps_outside", "collisions", "resets", "fallbacks", "recovery_steps", "qd_score", "coverage")
 
 
 def passed_but_outside(rows: list[dict]) -> int:
@@ -72,8 +75,8 @@ def main() -> None:
         lines += [
             f"### {setting}",
             "",
-            "| variant | steps outside | of them after a passing candidate | resets | fallbacks | recovery steps | QD-score | x refill's | coverage (%) |",
-            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+            "| variant | steps outside | of them after a passing candidate | collisions | resets | fallbacks | recovery steps | QD-score | x refill's | coverage (%) |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
         ]
         cols = {name: finals(dirs, KEYS, args.budget) for name, dirs in runs.items()}
         base = np.mean(cols["refill"]["qd_score"]) if "refill" in cols else np.nan
@@ -83,16 +86,17 @@ def main() -> None:
             for s in range(len(dirs)):
                 rows_out.append([setting, name, s, *(c[k][s] for k in KEYS), passed_out[s]])
             lines.append(
-                f"| {name} | {mean_std(c['steps_outside'])} | {mean_std(passed_out)} | {mean_std(c['resets'])} "
+                f"| {name} | {mean_std(c['steps_outside'])} | {mean_std(passed_out)} | {mean_std(c['collisions'])} | {mean_std(c['resets'])} "
                 f"| {mean_std(c['fallbacks'])} | {mean_std(c['recovery_steps'])} | {mean_std(c['qd_score'])} "
                 f"| {np.mean(c['qd_score']) / base:.2f} | {mean_std(100 * c['coverage'])} |"
             )
         lines.append("")
-    with open(args.results / f"safety{args.tag}.csv", "w", newline="") as fh:
+    stem = "safety" if set(args.settings) == set(SETTINGS) else "_".join(["safety", *args.settings])
+    with open(args.results / f"{stem}{args.tag}.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(header)
         writer.writerows(rows_out)
-    write_table(args, "safety", lines)
+    write_table(args, stem, lines)
 
 
 if __name__ == "__main__":
