@@ -5,7 +5,9 @@
 # (KEY=VALUE for every run, e.g. "loop.checkpoint_every=500" so that T1 cuts off less), RUN_ONLY
 # (e.g. "da_qd,rf_qd": only those variants and no tables; Vanilla-QD needs no GPU), SCRIPT (default
 # table1.py; fallback.py runs its variants on Table 1's config, into the same run directory, e.g.
-# SCRIPT=fallback.py RUN_ONLY=rf_qd_literal,rf_qd_fallback_recovery). Each budget's
+# SCRIPT=fallback.py RUN_ONLY=rf_qd_literal,rf_qd_fallback_recovery), SCRIPT_ARGS (the script's own
+# options, e.g. SCRIPT=safety.py SCRIPT_ARGS="--settings table1 --variants refill,refill_retrain_1
+# --seeds 10" RUNS_DIR=/tmp/runs/table1_table1_gpu). Each budget's
 # tables and figures go to results_<budget>/ in $OUT/results.tgz, the run logs to
 # $OUT/runs_<variant>.tar.xz (.gz where xz is missing).
 # The runs stay in /tmp/runs on the machine: running the script again there with a larger budget
@@ -30,7 +32,7 @@ cd experiments
 timeout ${T1:-530} bash -c '
 for budget in ${BUDGETS:-3000}; do
   echo "budget $budget from $(date +%T)"
-  python3 ${SCRIPT:-table1.py} --jobs ${JOBS:-16} --budget $budget --tag _gpu --runs /tmp/runs --results $OUT/results_$budget ${RUN_ONLY:+--run-only $RUN_ONLY} $OVERRIDES 2>&1 | grep -v -i "warning\|warp" | tail -12
+  python3 ${SCRIPT:-table1.py} --jobs ${JOBS:-16} --budget $budget --tag _gpu --runs /tmp/runs --results $OUT/results_$budget ${RUN_ONLY:+--run-only $RUN_ONLY} $SCRIPT_ARGS $OVERRIDES 2>&1 | grep -v -i "warning\|warp" | tail -12
   echo "budget $budget done $(date +%T)"
 done'
 stop_snapshots
