@@ -16,7 +16,8 @@ from rfqd_jax.controller import NUM_PARAMS
 from rfqd_jax.qd.cma_me_emitter import CMAMEEmitter, DirectionObjective, ExtraObjective, Objective
 from rfqd_jax.qd.emitter import Emitter
 from rfqd_jax.qd.iso_line_dd_emitter import IsoLineDDEmitter
-from rfqd_jax.qd.repertoire import Repertoire, RepertoireSpec, repertoire_from_spec
+from rfqd_jax.qd.repertoire import Repertoire
+from rfqd_jax.qd.repertoire_spec import RepertoireSpec, repertoire_from_spec
 from rfqd_jax.qd.variation import VariationParams
 
 CMA_OBJECTIVES: dict[str, Objective] = {

@@ -32,15 +32,14 @@ from rfqd_jax.qd.repertoire import (
     AddStatus,
     Extras,
     Repertoire,
-    RepertoireSpec,
     add,
     cell_index,
     cvt_repertoire,
     grid_repertoire,
     is_filled,
     num_filled,
-    repertoire_from_spec,
 )
+from rfqd_jax.qd.repertoire_spec import RepertoireSpec, repertoire_from_spec
 from rfqd_jax.qd.centroids import grid_centroids, kmeans_centroids, nearest_centroid
 from rfqd_jax.qd.elites import novelty, sample_parents
 from rfqd_jax.qd.variation import VariationParams, emit, iso_line_dd

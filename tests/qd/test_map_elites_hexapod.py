@@ -9,7 +9,8 @@ from rfqd_jax.config import ArenaConfig, ControllerConfig, WorldConfig
 from rfqd_jax.qd import map_elites
 from rfqd_jax.qd.iso_line_dd_emitter import IsoLineDDEmitter
 from rfqd_jax.qd.metrics import archive_stats
-from rfqd_jax.qd.repertoire import RepertoireSpec, num_filled, repertoire_from_spec
+from rfqd_jax.qd.repertoire import num_filled
+from rfqd_jax.qd.repertoire_spec import RepertoireSpec, repertoire_from_spec
 from rfqd_jax.world.mjx_world import MjxBatchWorld
 from rfqd_jax.world.scene import build_scene
 

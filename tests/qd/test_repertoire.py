@@ -11,7 +11,6 @@ from hypothesis import strategies as st
 
 from rfqd_jax.qd import (
     AddStatus,
-    RepertoireSpec,
     add,
     cell_index,
     cvt_repertoire,
@@ -20,7 +19,6 @@ from rfqd_jax.qd import (
     nearest_centroid,
     novelty,
     num_filled,
-    repertoire_from_spec,
     sample_parents,
 )
 
@@ -275,16 +273,6 @@ def test_cvt_is_a_lloyd_fixed_point_approximately() -> None:
     labels = np.asarray(nearest_centroid(jnp.asarray(samples), rep.centroids))
     means = np.stack([samples[labels == i].mean(axis=0) for i in range(16)])
     np.testing.assert_allclose(means, np.asarray(rep.centroids), atol=2e-3)
-
-
-def test_repertoire_from_spec_builds_both_kinds() -> None:
-    grid = repertoire_from_spec(RepertoireSpec(), genotype_dim=36)
-    assert grid.kind == "grid" and grid.genotypes.shape == (2500, 36) and grid.lower == (-1.5, -1.5)
-    spec = RepertoireSpec(kind="cvt", num_centroids=30, cvt_samples=600)
-    cvt = repertoire_from_spec(spec, 36, descriptor_bound=2.0)
-    assert cvt.kind == "cvt" and cvt.centroids.shape == (30, 2) and cvt.upper == (2.0, 2.0)
-    assert bool(jnp.all(jnp.abs(cvt.centroids) <= 2.0))
-    assert int(num_filled(grid)) == 0
 
 
 def test_cvt_out_of_bounds_uses_clipped_descriptor() -> None:
