@@ -17,8 +17,9 @@ sets the batch beside the slowest of them and their mean (the batch does every s
 the total is a little above an unprofiled step's): the world, the jitted plan / choose / record,
 the refills by imagination and the retrainings, ms per evaluation.
 ``--host-devices N`` splits the CPU into N XLA devices (``--xla_force_host_platform_device_count``)
-and runs each batch whose S is a multiple of N with ``parallel.devices=N``: the seeds' model work
-(training, imagination) then runs on N threads side by side instead of one seed after another.
+and runs each batch whose S is a multiple of N with ``parallel.devices=N``: each device trains
+and imagines for its share of the seeds on its own thread (refills that fall on different
+evaluations for different seeds still run one after another).
 
     python benchmarks/replications.py --out benchmarks/results/replications_cpu.json
     python benchmarks/replications.py --seeds 1 2 --backend mujoco --out benchmarks/results/seeds_cpu.json
@@ -140,6 +141,7 @@ def _subprocess(case: str, seeds: list[int], args: argparse.Namespace) -> dict:
         flag = f"--xla_force_host_platform_device_count={args.host_devices}"
         env = {**os.environ, "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} {flag}".strip()}
     return run_case(cmd, args.timeout, {"case": case, "seeds": len(seeds)}, env)
+
 
 def _print_alone(rows: list[dict]) -> None:
     """The largest batch against its seeds run alone (``--each-seed-alone``)."""
