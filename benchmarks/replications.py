@@ -143,6 +143,11 @@ def _subprocess(case: str, seeds: list[int], args: argparse.Namespace) -> dict:
     return run_case(cmd, args.timeout, {"case": case, "seeds": len(seeds)}, env)
 
 
+def _label(row: dict) -> int | str:
+    """A table row's first cell: S for a batch, ``seed s`` for a seed run alone."""
+    return row["seeds"] if row["case"] == "batched" else f"seed {row['seed_list'][0]}"
+
+
 def _print_alone(rows: list[dict]) -> None:
     """The largest batch against its seeds run alone (``--each-seed-alone``)."""
     alone = [r for r in rows if r["case"] == "alone" and "error" not in r]
@@ -166,9 +171,8 @@ def _print_phases(rows: list[dict]) -> None:
         if "phases_ms_per_evaluation" not in r:
             continue
         parts = r["phases_ms_per_evaluation"]
-        seeds = r["seeds"] if r["case"] == "batched" else f"seed {r['seed_list'][0]}"
         rest = r["ms_per_evaluation"] - sum(parts.values())
-        print(" ".join(f"{v:>10}" for v in (seeds, r["devices"], *(f"{parts.get(n, 0.0):.2f}" for n in names), f"{rest:.2f}")))
+        print(" ".join(f"{v:>10}" for v in (_label(r), r["devices"], *(f"{parts.get(n, 0.0):.2f}" for n in names), f"{rest:.2f}")))
 
 
 def _print_table(rows: list[dict]) -> None:
@@ -181,9 +185,8 @@ def _print_table(rows: list[dict]) -> None:
             print(f"{r['seeds']:>10} failed: {r['error'][-80:]}")
             continue
         ratio = f"{r['seconds'] / base:.2f}" if base else "-"
-        seeds = r["seeds"] if r["case"] == "batched" else f"seed {r['seed_list'][0]}"
         values = (
-            seeds, r["devices"], f"{r['ms_per_evaluation']:.1f}", ratio, f"{r['evaluations_per_s']:.1f}", f"{r['floor_ms']:.1f}",
+            _label(r), r["devices"], f"{r['ms_per_evaluation']:.1f}", ratio, f"{r['evaluations_per_s']:.1f}", f"{r['floor_ms']:.1f}",
             f"{r['physics_bound_per_s']:.1f}", f"{r['evaluations_per_s'] / r['physics_bound_per_s']:.2f}",
             f"{r['ms_per_evaluation'] / r['floor_ms']:.2f}", r["retrains"], r["refills"], f"{r['warmup_s']:.1f}",
         )

@@ -84,10 +84,7 @@ def _stored_sets(algorithm: str) -> dict[str, dict[str, dict[str, np.ndarray]]]:
 
 def _assert_same_as_one_set(algorithm: str, run: str, got: dict[str, np.ndarray], tolerances: dict[str, Any], where: tuple) -> None:
     """``got`` equals the stored ``run`` of one recorded set of ``algorithm`` (Vanilla-QD has the main set only)."""
-    stored = _stored_sets(algorithm)
-    assert_equals_one({
-        name: (lambda s=s, name=name: _assert_same_run(got, s[run], tolerances, (*where, name))) for name, s in stored.items()
-    })
+    assert_equals_one(_stored_sets(algorithm), lambda s, name: _assert_same_run(got, s[run], tolerances, (*where, name)))
 
 
 def _seed(batch: dict[str, np.ndarray], seed: int) -> dict[str, np.ndarray]:
@@ -166,14 +163,13 @@ def test_a_seed_inside_a_batch_of_four_takes_the_decisions_it_takes_alone(algori
     """Seed 1 among seeds 0-3 decides as the fixture of seed 1 alone, and every seed of the
     batch as the batch's fixture (recorded: each as its run alone)."""
     batch, tolerances = record_batch(algorithm), _tolerances(algorithm)
-    stored = _stored_sets(algorithm)
 
     def same_as(s: dict[str, dict[str, np.ndarray]], name: str) -> None:
         _assert_same_run(_seed(batch, SEED), s["alone"], tolerances, (algorithm, name, "inside", SEED), BATCH_EVALUATIONS)
         for seed in BATCH_SEEDS:
             _assert_same_run(_seed(batch, seed), _seed(s["batch"], seed), tolerances, (algorithm, name, "batch", seed))
 
-    assert_equals_one({name: (lambda s=s, name=name: same_as(s, name)) for name, s in stored.items()})
+    assert_equals_one(_stored_sets(algorithm), same_as)
 
 
 @pytest.mark.slow

@@ -54,7 +54,7 @@ def test_imagination_reproduces_the_recorded_repertoire_and_candidates(
         for name in names:
             np.testing.assert_array_equal(imagined[name], outputs[name], err_msg=f"{where}: {name}")
 
-    assert_equals_one({where: (lambda o=o, where=where: same_as(o, where)) for where, o in recorded_outputs.items()})
+    assert_equals_one(recorded_outputs, same_as)
     # the recorded run did imagine: new elites became candidates, and runs stopped either way
     assert recorded[f"{emitter}.candidates.mask"].sum() >= 3
     filled = np.isfinite(recorded[f"{emitter}.fitnesses"]).sum()
